@@ -1,0 +1,272 @@
+"""Forward passes of genome networks: many individuals, each with its own weights.
+
+The Deep GA (Such et al. 2018, Sec. 3.1) evaluates a population whose every
+member has different weights, and gets its single-desktop speed from batching
+those forward passes (Sec. 3.1, "GAs can also use GPUs to speed up the forward
+pass"). `BatchedPolicy` runs K individuals at once, each on its own M
+observations, straight from their flat weight vectors (layout in
+`deepga_cli.genome.arch`): every tensor is a view of the flat vector, nothing is
+copied or reordered. Networks are those of Sec. 4.1 (the 4M-parameter Atari
+net, TensorFlow SAME padding) and SI "Humanoid Locomotion" (2 x 256 tanh MLP).
+
+How (fastest exact way measured on 2 CPU cores, see ``benchmarks/forward.py``):
+activations stay NHWC throughout, so a conv is an im2col by `as_strided` whose
+patch order (kh, kw, C_in) matches the HWIO weight's row-major layout, and one
+``baddbmm`` per layer multiplies every individual's patches by its own weight
+view; the conv output is already NHWC, so the (H, W, C) flatten is free, and the
+7744 x 512 dense weight is used in place. `module_from_flat` builds the same
+network as an ordinary `torch.nn.Module` for one genome.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+from torch import nn
+
+from deepga_cli.errors import ConfigError
+from deepga_cli.genome.arch import Architecture, conv_out, same_pads
+
+_ACTS = {"relu": torch.relu_, "tanh": torch.tanh_, "linear": lambda x: x}  # in place: our buffers
+_MODULE_ACTS = {"relu": torch.relu, "tanh": torch.tanh, "linear": lambda x: x}  # autograd-safe
+
+
+@dataclass(frozen=True)
+class _Step:
+    """One layer, resolved: where its tensors lie and the shapes it maps between."""
+
+    kind: str  # "conv" or "dense"
+    act: str
+    w_off: int  # offset of the weight in the flat vector
+    w_shape: tuple[int, ...]  # HWIO for a conv, (in, out) for a dense layer
+    w_size: int
+    b_off: int
+    units: int
+    kernel: int = 0
+    stride: int = 1
+    pads: tuple[int, int, int, int] = (0, 0, 0, 0)  # conv: (top, bottom, left, right)
+    out_hw: tuple[int, int] = (0, 0)  # conv: output (H, W)
+
+
+def _plan(arch: Architecture) -> tuple[_Step, ...]:
+    """Resolve each layer's weight views, padding and output size."""
+    specs = arch.tensors()
+    steps = []
+    hw = arch.input_shape[:2] if len(arch.input_shape) == 3 else None
+    for i, layer in enumerate(arch.layers):
+        w, b = specs[2 * i], specs[2 * i + 1]
+        if layer.kind == "conv":
+            k, s = layer.kernel, layer.stride
+            h, wd = hw
+            if layer.padding == "same":
+                pads = same_pads(h, k, s) + same_pads(wd, k, s)
+            else:
+                pads = (0, 0, 0, 0)
+            hw = (conv_out(h, k, s, layer.padding), conv_out(wd, k, s, layer.padding))
+            steps.append(_Step("conv", layer.act, w.offset, w.shape, w.size, b.offset, layer.units, k, s, pads, hw))
+        else:
+            steps.append(_Step("dense", layer.act, w.offset, w.shape, w.size, b.offset, layer.units))
+    return tuple(steps)
+
+
+def obs_to_input(obs, device="cpu") -> torch.Tensor:
+    """Observations as the network takes them: uint8 images become float32 in [0, 1].
+
+    Args:
+        obs: a numpy array or tensor; uint8 (an image from the environment) is
+            divided by 255 on `device`, floats are cast to float32.
+        device: where the result lives (the uint8 array travels, 4x smaller).
+
+    Returns:
+        A float32 tensor of the same shape on `device`.
+    """
+    t = torch.as_tensor(obs).to(device)
+    if t.dtype == torch.uint8:
+        return t.to(torch.float32).div_(255.0)  # division, not * (1/255): the exact quotient
+    if not t.dtype.is_floating_point:
+        raise ConfigError(f"observations must be uint8 images or floats, got {t.dtype}; scale them to [0, 1] first")
+    return t.to(torch.float32)
+
+
+class BatchedPolicy:
+    """K individuals' forward passes at once, each with its own flat weight vector.
+
+    Args:
+        arch: the network; weights follow ``arch.tensors()`` exactly.
+        device: torch device the weights and observations are on.
+
+    Example:
+        >>> policy = BatchedPolicy(atari_large())
+        >>> w = torch.zeros(8, policy.n_params)        # 8 individuals
+        >>> x = obs_to_input(np.zeros((8, 1, 84, 84, 4), np.uint8))
+        >>> policy.act(w, x).shape                     # one action per observation
+        torch.Size([8, 1])
+    """
+
+    def __init__(self, arch: Architecture, device="cpu"):
+        self.arch = arch
+        self.device = torch.device(device)
+        self.n_params = arch.n_params
+        self.n_outputs = arch.n_outputs
+        self._steps = _plan(arch)
+
+    def __repr__(self) -> str:
+        return f"BatchedPolicy({self.arch.name!r}, {self.n_params} params, device={str(self.device)!r})"
+
+    def _check(self, weights, obs) -> tuple[torch.Tensor, torch.Tensor]:
+        """Validate shapes and dtypes; returns tensors on this policy's device."""
+        weights = torch.as_tensor(weights, device=self.device)
+        if not isinstance(obs, torch.Tensor):
+            obs = torch.as_tensor(obs)
+        if weights.dtype != torch.float32 or weights.dim() != 2 or weights.shape[1] != self.n_params:
+            raise ConfigError(
+                f"weights for {self.arch.name!r} must be float32 of shape (K, {self.n_params}), "
+                f"got {weights.dtype} {tuple(weights.shape)}"
+            )
+        want = tuple(self.arch.input_shape)
+        if obs.dtype != torch.float32 or obs.dim() != 2 + len(want) or tuple(obs.shape[2:]) != want:
+            hint = " (uint8 images: pass them through obs_to_input first)" if obs.dtype == torch.uint8 else ""
+            raise ConfigError(
+                f"observations for {self.arch.name!r} must be float32 of shape (K, M, {', '.join(map(str, want))}), "
+                f"got {obs.dtype} {tuple(obs.shape)}{hint}"
+            )
+        if obs.shape[0] != weights.shape[0]:
+            raise ConfigError(f"{weights.shape[0]} weight vectors but observations for {obs.shape[0]} individuals")
+        if weights.stride(1) != 1:
+            weights = weights.contiguous()
+        return weights, obs.to(self.device)
+
+    @torch.no_grad()
+    def forward(self, weights, obs) -> torch.Tensor:
+        """Outputs of each individual on its own observations.
+
+        Args:
+            weights: float32 (K, n_params), row k the flat vector of individual k.
+            obs: float32 (K, M, *arch.input_shape); images NHWC in [0, 1].
+
+        Returns:
+            float32 (K, M, n_outputs): row [k, m] is individual k on observation m.
+        """
+        weights, x = self._check(weights, obs)
+        K, M = x.shape[:2]
+        if K * M == 0:
+            return x.new_zeros(K, M, self.n_outputs)
+        x = x.reshape(K * M, *x.shape[2:])
+        for step in self._steps:
+            w = weights[:, step.w_off : step.w_off + step.w_size]
+            b = weights[:, step.b_off : step.b_off + step.units].unsqueeze(1)  # (K, 1, out)
+            if step.kind == "conv":
+                x = _conv(x, w, b, step, K)
+            else:
+                x = torch.baddbmm(b, x.reshape(K, M, -1), w.view(K, *step.w_shape))
+            x = _ACTS[step.act](x)
+        return x.reshape(K, M, self.n_outputs)
+
+    __call__ = forward
+
+    def act(self, weights, obs) -> torch.Tensor:
+        """Actions: int64 (K, M) argmax (ties to the lowest index), or the raw float32 (K, M, n_outputs)."""
+        out = self.forward(weights, obs)
+        if self.arch.output == "argmax":
+            return torch.argmax(out, dim=-1)  # torch returns the first maximal index
+        return out
+
+
+def _conv(x: torch.Tensor, w: torch.Tensor, b: torch.Tensor, step: _Step, K: int) -> torch.Tensor:
+    """One conv for K individuals: NHWC (K*M, H, W, C) -> (K*M, Ho, Wo, O) by im2col and baddbmm."""
+    k, s = step.kernel, step.stride
+    top, bottom, left, right = step.pads
+    if step.pads != (0, 0, 0, 0):
+        x = F.pad(x, (0, 0, left, right, top, bottom))  # explicit, so SAME may be asymmetric
+    else:
+        x = x.contiguous()
+    n, _, _, c = x.shape
+    ho, wo = step.out_hw
+    sn, sh, sw, _ = x.stride()
+    patches = x.as_strided((n, ho, wo, k, k, c), (sn, sh * s, sw * s, sh, sw, 1))
+    patches = patches.reshape(K, (n // K) * ho * wo, k * k * c)  # the one copy: im2col
+    y = torch.baddbmm(b, patches, w.view(K, k * k * c, step.units))
+    return y.view(n, ho, wo, step.units)
+
+
+class _Net(nn.Module):
+    """One network as ordinary torch layers; NHWC float input, (B, n_outputs) output."""
+
+    def __init__(self, arch: Architecture):
+        super().__init__()
+        self.arch = arch
+        self.steps = _plan(arch)
+        self.layers = nn.ModuleDict()
+        names = arch.layer_names()
+        for name, step in zip(names, self.steps):
+            if step.kind == "conv":
+                kh, kw, c_in, c_out = step.w_shape
+                self.layers[name] = nn.Conv2d(c_in, c_out, (kh, kw), stride=step.stride)
+            else:
+                self.layers[name] = nn.Linear(*step.w_shape)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        conv = len(self.arch.input_shape) == 3
+        if conv:
+            x = x.permute(0, 3, 1, 2)  # NHWC -> NCHW for nn.Conv2d
+        for layer, step in zip(self.layers.values(), self.steps):
+            if step.kind == "conv":
+                top, bottom, left, right = step.pads
+                x = layer(F.pad(x, (left, right, top, bottom)))
+            else:
+                if conv:  # flatten in (H, W, C) order, as the genome's dense weight expects
+                    x, conv = x.permute(0, 2, 3, 1).flatten(1), False
+                x = layer(x)
+            x = _MODULE_ACTS[step.act](x)
+        return x
+
+
+def module_from_flat(arch: Architecture, theta) -> nn.Module:
+    """An ordinary torch module for one genome (nn.Conv2d / nn.Linear).
+
+    Args:
+        arch: the network.
+        theta: the flat weight vector, length ``arch.n_params`` (numpy or tensor),
+            or a mapping from tensor name (``"conv1/w"``, ``"fc/b"``, ...; see
+            ``arch.tensors()``) to an array of that tensor's shape (HWIO conv
+            weights, (in, out) dense weights), such as an open ``h5py.File``.
+
+    Returns:
+        A float32 `nn.Module` in eval mode mapping (B, *arch.input_shape) NHWC
+        floats to (B, n_outputs); its layers are ``module.layers[name]``
+        (names as ``arch.layer_names()``).
+
+    Example:
+        >>> with h5py.File("agent.h5") as f:
+        ...     net = module_from_flat(arch, f)
+        >>> q = net(obs_to_input(frames))  # frames: uint8 (B, 84, 84, 4)
+    """
+    specs = arch.tensors()
+    if isinstance(theta, Mapping):
+        theta = np.concatenate([_named(theta, t, arch).ravel() for t in specs])
+    theta = torch.as_tensor(np.asarray(theta, dtype=np.float32))
+    if theta.shape != (arch.n_params,):
+        raise ConfigError(f"theta for {arch.name!r} must have shape ({arch.n_params},), got {tuple(theta.shape)}")
+    net = _Net(arch)
+    with torch.no_grad():
+        for i, layer in enumerate(net.layers.values()):
+            w, b = specs[2 * i], specs[2 * i + 1]
+            wt = theta[w.offset : w.offset + w.size].view(w.shape)
+            # HWIO -> OIHW for a conv; (in, out) -> (out, in) for nn.Linear
+            layer.weight.copy_(wt.permute(3, 2, 0, 1) if len(w.shape) == 4 else wt.t())
+            layer.bias.copy_(theta[b.offset : b.offset + b.size])
+    return net.eval()
+
+
+def _named(tensors: Mapping, spec, arch: Architecture) -> np.ndarray:
+    """One tensor of a name -> array mapping, checked against the architecture."""
+    if spec.name not in tensors:
+        raise ConfigError(f"weights for {arch.name!r} lack tensor {spec.name!r}; it needs {[t.name for t in arch.tensors()]}")
+    a = np.asarray(tensors[spec.name], dtype=np.float32)
+    if a.shape != spec.shape:
+        raise ConfigError(f"tensor {spec.name!r} of {arch.name!r} must have shape {spec.shape}, got {a.shape}")
+    return a

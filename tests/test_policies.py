@@ -1,0 +1,286 @@
+"""Batched forward passes against an independent numpy reference (published_genomes.md formulas)."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+import torch
+
+from deepga_cli.errors import ConfigError
+from deepga_cli.genome.arch import Architecture, Layer
+from deepga_cli.policies.registry import ARCHITECTURES, atari_large, mlp, nature_dqn
+from deepga_cli.policies.torch_net import BatchedPolicy, module_from_flat, obs_to_input
+
+PRESET_INPUTS = {"atari-large": (84, 84, 4), "nature-dqn": (84, 84, 4), "mlp": (376,)}
+
+
+# --- the reference: written from the spec, sharing no code with the policy ----------
+
+
+def ref_shapes(arch: Architecture) -> list[tuple[int, ...]]:
+    """Tensor shapes in flat order: conv HWIO, dense (in, out), each followed by its bias."""
+    shapes = []
+    if len(arch.input_shape) == 3:
+        h, w, c = arch.input_shape
+    else:
+        h = w = None
+        (c,) = arch.input_shape
+    for layer in arch.layers:
+        if layer.kind == "conv":
+            shapes.append((layer.kernel, layer.kernel, c, layer.units))
+            h, w = (ref_out(h, layer), ref_out(w, layer))
+        else:
+            shapes.append(((h * w * c) if h is not None else c, layer.units))
+            h = w = None
+        c = layer.units
+        shapes.append((layer.units,))
+    return shapes
+
+
+def ref_out(size: int, layer: Layer) -> int:
+    if layer.padding == "same":
+        return math.ceil(size / layer.stride)
+    return (size - layer.kernel) // layer.stride + 1
+
+
+def ref_pads(size: int, k: int, s: int) -> tuple[int, int]:
+    """TensorFlow SAME: pad_total = max((out - 1) * s + k - in, 0), the odd pixel after."""
+    out = math.ceil(size / s)
+    total = max((out - 1) * s + k - size, 0)
+    return total // 2, total - total // 2
+
+
+def ref_conv(x: np.ndarray, w: np.ndarray, b: np.ndarray, layer: Layer) -> np.ndarray:
+    """HWIO conv of one HWC image by explicit patches, float64."""
+    k, s = layer.kernel, layer.stride
+    h, wd, c = x.shape
+    (pt, pb), (pl, pr) = ((ref_pads(h, k, s), ref_pads(wd, k, s)) if layer.padding == "same" else ((0, 0), (0, 0)))
+    xp = np.zeros((h + pt + pb, wd + pl + pr, c))
+    xp[pt : pt + h, pl : pl + wd] = x
+    oh, ow = ref_out(h, layer), ref_out(wd, layer)
+    out = np.empty((oh, ow, layer.units))
+    for i in range(oh):
+        for j in range(ow):
+            out[i, j] = np.tensordot(xp[i * s : i * s + k, j * s : j * s + k], w, axes=3) + b
+    return out
+
+
+def ref_forward(arch: Architecture, theta: np.ndarray, x: np.ndarray) -> np.ndarray:
+    """One individual, one observation: conv stack, (H, W, C) flatten, dense layers."""
+    tensors, off = [], 0
+    for shape in ref_shapes(arch):
+        n = math.prod(shape)
+        tensors.append(theta[off : off + n].astype(np.float64).reshape(shape))
+        off += n
+    assert off == theta.size
+    x = x.astype(np.float64)
+    for i, layer in enumerate(arch.layers):
+        w, b = tensors[2 * i], tensors[2 * i + 1]
+        x = ref_conv(x, w, b, layer) if layer.kind == "conv" else x.reshape(-1) @ w + b
+        x = {"relu": lambda v: np.maximum(v, 0), "tanh": np.tanh, "linear": lambda v: v}[layer.act](x)
+    return x
+
+
+def random_theta(arch: Architecture, rng: np.random.Generator) -> np.ndarray:
+    """Weights ~ N(0, 1/fan_in) and biases ~ N(0, 0.1^2): activations of order 1."""
+    parts = []
+    for shape in ref_shapes(arch):
+        scale = 0.1 if len(shape) == 1 else 1 / math.sqrt(math.prod(shape[:-1]))
+        parts.append(rng.standard_normal(math.prod(shape)) * scale)
+    return np.concatenate(parts).astype(np.float32)
+
+
+def random_obs(arch: Architecture, rng: np.random.Generator, *lead: int) -> np.ndarray:
+    return rng.random((*lead, *arch.input_shape), dtype=np.float32)
+
+
+ARCHS = [atari_large(), nature_dqn(), mlp()]
+
+
+# --- correctness ------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("arch", ARCHS, ids=lambda a: a.name)
+def test_matches_numpy_reference(arch):
+    rng = np.random.default_rng(0)
+    K, M = 2, 2
+    thetas = np.stack([random_theta(arch, rng) for _ in range(K)])
+    obs = random_obs(arch, rng, K, M)
+    got = BatchedPolicy(arch).forward(torch.from_numpy(thetas), torch.from_numpy(obs)).numpy()
+    want = np.array([[ref_forward(arch, thetas[k], obs[k, m]) for m in range(M)] for k in range(K)])
+    assert got.shape == (K, M, arch.n_outputs) and got.dtype == np.float32
+    assert np.abs(want).max() > 0.1  # the comparison is not between near-zeros
+    np.testing.assert_allclose(got, want, rtol=1e-4, atol=1e-5)
+
+
+@pytest.mark.parametrize("arch", [nature_dqn(), mlp()], ids=lambda a: a.name)
+def test_individuals_are_independent(arch):
+    """K individuals at once equal K separate forwards, in any order."""
+    rng = np.random.default_rng(1)
+    K, M = 5, 3
+    w = torch.from_numpy(np.stack([random_theta(arch, rng) for _ in range(K)]))
+    x = torch.from_numpy(random_obs(arch, rng, K, M))
+    policy = BatchedPolicy(arch)
+    batched = policy(w, x)
+    singles = torch.cat([policy(w[k : k + 1], x[k : k + 1]) for k in range(K)])
+    torch.testing.assert_close(batched, singles, rtol=1e-5, atol=1e-6)
+    perm = torch.tensor([3, 0, 4, 2, 1])
+    torch.testing.assert_close(policy(w[perm], x[perm]), batched[perm], rtol=1e-5, atol=1e-6)
+    # observations within an individual are independent too
+    torch.testing.assert_close(policy(w, x[:, :1]), batched[:, :1], rtol=1e-5, atol=1e-6)
+
+
+def test_same_padding_is_asymmetric_like_tensorflow():
+    """atari-large's conv2 geometry (21 -> 11, 4x4 stride 2) pads 1 before and 2 after.
+
+    One filter with a single 1 at kernel row 3, column 0 reads input pixel
+    (2i + 2, 2j - 1): the symmetric or "extra pixel first" conventions read other pixels.
+    """
+    arch = Architecture(
+        "pad-probe",
+        (21, 21, 1),
+        (Layer("conv", 1, "linear", kernel=4, stride=2, padding="same"), Layer("dense", 121, "linear")),
+        output="continuous",
+    )
+    theta = np.zeros(arch.n_params, np.float32)
+    theta[3 * 4 + 0] = 1.0  # conv1/w[3, 0, 0, 0], HWIO row-major
+    dense_w = 16 + 1  # conv1/w has 16 entries, conv1/b one
+    theta[dense_w : dense_w + 121 * 121] = np.eye(121, dtype=np.float32).ravel()  # dense = identity
+    img = np.arange(1, 21 * 21 + 1, dtype=np.float32).reshape(21, 21, 1) / 441
+    out = BatchedPolicy(arch)(torch.from_numpy(theta)[None], torch.from_numpy(img)[None, None])
+    out = out.numpy().reshape(11, 11)
+
+    def reading(before: int) -> np.ndarray:
+        want = np.zeros((11, 11), np.float32)
+        for i in range(11):
+            for j in range(11):
+                r, c = 2 * i + 3 - before, 2 * j - before
+                if 0 <= r < 21 and 0 <= c < 21:
+                    want[i, j] = img[r, c, 0]
+        return want
+
+    np.testing.assert_allclose(out, reading(before=1), rtol=1e-6)
+    assert out[0, 0] == 0 and out[10, 0] == 0 and out[0, 1] == img[2, 1, 0]  # borders: pad 1 left, 2 below
+    assert not np.allclose(reading(1), reading(2))  # so the test tells the conventions apart
+    np.testing.assert_allclose(out.ravel(), ref_forward(arch, theta, img), rtol=1e-6)
+
+
+def test_argmax_ties_go_to_the_lowest_index():
+    arch = nature_dqn(n_outputs=6)
+    policy = BatchedPolicy(arch)
+    out_b = arch.tensors()[-1]
+    w = torch.zeros(3, arch.n_params)
+    w[0, out_b.offset : out_b.offset + 6] = torch.tensor([0.0, 2.0, 1.0, 2.0, 2.0, -1.0])
+    w[1, out_b.offset : out_b.offset + 6] = torch.tensor([-1.0, -1.0, -3.0, -1.0, -2.0, -5.0])
+    # individual 2: all outputs 0 -> action 0
+    x = torch.rand(3, 4, *arch.input_shape)
+    actions = policy.act(w, x)
+    assert actions.dtype == torch.int64 and actions.shape == (3, 4)
+    assert actions.tolist() == [[1] * 4, [0] * 4, [0] * 4]
+
+
+def test_act_continuous_returns_raw_outputs():
+    arch = mlp()
+    rng = np.random.default_rng(2)
+    w = torch.from_numpy(random_theta(arch, rng))[None]
+    x = torch.from_numpy(random_obs(arch, rng, 1, 2))
+    policy = BatchedPolicy(arch)
+    assert torch.equal(policy.act(w, x), policy.forward(w, x))
+
+
+@pytest.mark.parametrize("arch", ARCHS, ids=lambda a: a.name)
+def test_module_from_flat_agrees(arch):
+    rng = np.random.default_rng(3)
+    theta = random_theta(arch, rng)
+    obs = random_obs(arch, rng, 3)
+    net = module_from_flat(arch, theta)
+    assert list(net.layers) == list(arch.layer_names())
+    assert sum(p.numel() for p in net.parameters()) == arch.n_params
+    with torch.no_grad():
+        got = net(torch.from_numpy(obs))
+    want = BatchedPolicy(arch)(torch.from_numpy(theta)[None], torch.from_numpy(obs)[None])[0]
+    torch.testing.assert_close(got, want, rtol=1e-4, atol=1e-5)
+
+
+def test_module_from_flat_loads_named_tensors_and_hdf5(tmp_path):
+    """The same network from a name -> HWIO/(in, out) array mapping, e.g. an HDF5 file."""
+    h5py = pytest.importorskip("h5py")
+    arch = nature_dqn(n_outputs=4)
+    rng = np.random.default_rng(5)
+    theta = random_theta(arch, rng)
+    named = {t.name: theta[t.offset : t.offset + t.size].reshape(t.shape) for t in arch.tensors()}
+    obs = torch.from_numpy(random_obs(arch, rng, 2))
+    want = module_from_flat(arch, theta)(obs)
+    assert torch.equal(module_from_flat(arch, named)(obs), want)
+    with h5py.File(tmp_path / "agent.h5", "w") as f:
+        for name, a in named.items():
+            f[name] = a  # "conv1/w" makes group conv1, dataset w
+    with h5py.File(tmp_path / "agent.h5", "r") as f:
+        assert torch.equal(module_from_flat(arch, f)(obs), want)
+    with pytest.raises(ConfigError, match="fc/b"):
+        module_from_flat(arch, {k: v for k, v in named.items() if k != "fc/b"})
+    with pytest.raises(ConfigError, match="conv2/w"):
+        module_from_flat(arch, {**named, "conv2/w": named["conv2/w"].transpose(3, 2, 0, 1)})
+
+
+def test_forward_is_deterministic_and_accepts_strided_weights():
+    arch = nature_dqn()
+    rng = np.random.default_rng(4)
+    big = torch.from_numpy(np.stack([random_theta(arch, rng) for _ in range(4)]))
+    w = big[::2]  # rows 0 and 2: a strided view, not copied by the caller
+    x = torch.from_numpy(random_obs(arch, rng, 2, 1))
+    policy = BatchedPolicy(arch)
+    a = policy(w, x)
+    assert torch.equal(a, policy(w, x))
+    assert torch.equal(a, policy(w.contiguous(), x))
+
+
+# --- shapes, registry and errors --------------------------------------------------------
+
+
+@pytest.mark.parametrize("name", sorted(ARCHITECTURES))
+def test_every_preset_runs_with_its_shapes(name):
+    arch = ARCHITECTURES[name](input_shape=PRESET_INPUTS[name], n_outputs=7)
+    policy = BatchedPolicy(arch)
+    assert policy.n_outputs == arch.n_outputs == 7
+    assert policy.n_params == sum(math.prod(s) for s in ref_shapes(arch))
+    out = policy(torch.zeros(2, arch.n_params), torch.zeros(2, 3, *arch.input_shape))
+    assert out.shape == (2, 3, 7) and out.dtype == torch.float32
+    assert policy(torch.zeros(0, arch.n_params), torch.zeros(0, 3, *arch.input_shape)).shape == (0, 3, 7)
+
+
+def test_paper_parameter_counts():
+    assert BatchedPolicy(atari_large()).n_params == 4_052_658
+    assert BatchedPolicy(nature_dqn()).n_params == 1_693_362
+    assert BatchedPolicy(mlp()).n_params == 166_673  # the paper's "~167k"
+
+
+def test_obs_to_input_divides_uint8_by_255():
+    img = np.array([[0, 1, 128, 255]], np.uint8)
+    x = obs_to_input(img)
+    assert x.dtype == torch.float32
+    np.testing.assert_array_equal(x.numpy(), img.astype(np.float32) / np.float32(255))
+    assert x[0, 3] == 1.0
+    assert obs_to_input(np.ones(3, np.float64)).dtype == torch.float32
+    with pytest.raises(ConfigError, match="int64"):
+        obs_to_input(np.ones(3, np.int64))  # not silently taken as already scaled
+
+
+def test_bad_inputs_raise_typed_errors():
+    arch = mlp()
+    policy = BatchedPolicy(arch)
+    good_w, good_x = torch.zeros(2, arch.n_params), torch.zeros(2, 1, 376)
+    with pytest.raises(ConfigError, match="shape"):
+        policy(torch.zeros(2, arch.n_params - 1), good_x)
+    with pytest.raises(ConfigError, match="float32"):
+        policy(good_w.double(), good_x)
+    with pytest.raises(ConfigError, match="376"):
+        policy(good_w, torch.zeros(2, 1, 375))
+    with pytest.raises(ConfigError, match="individuals"):
+        policy(good_w, torch.zeros(3, 1, 376))
+    with pytest.raises(ConfigError, match="obs_to_input"):
+        BatchedPolicy(nature_dqn())(torch.zeros(1, 1_693_362), torch.zeros(1, 1, 84, 84, 4, dtype=torch.uint8))
+    with pytest.raises(ConfigError, match="theta"):
+        module_from_flat(arch, np.zeros(5, np.float32))
