@@ -1,0 +1,58 @@
+"""Options and helpers shared by the commands: noise table location, console, JSON."""
+
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+
+import click
+from rich.console import Console
+
+from deepga_cli.genome import noise as noise_mod
+
+
+def console(quiet: bool = False) -> Console:
+    """The console commands render to (stdout; `quiet` silences it)."""
+    return Console(quiet=quiet, highlight=False, soft_wrap=True)
+
+
+def noise_options(f):
+    """--cache-dir and --noise-file, the two ways to point at the noise table."""
+    f = click.option(
+        "--noise-file",
+        type=click.Path(exists=True, dir_okay=False, path_type=Path),
+        default=None,
+        help="Use this table file (with its .json identity beside it) instead of the cache.",
+    )(f)
+    f = click.option(
+        "--cache-dir",
+        type=click.Path(file_okay=False, path_type=Path),
+        envvar="DEEPGA_CACHE_DIR",
+        default=None,
+        show_envvar=True,
+        help="Cache folder for noise tables [default: $XDG_CACHE_HOME/deepga].",
+    )(f)
+    return f
+
+
+def build_progress(con: Console):
+    """A progress callback for building a noise table (prints to stderr)."""
+    state = {"last": -1}
+
+    def cb(done: int, total: int):
+        pct = int(100 * done / total)
+        if pct // 10 != state["last"] // 10:
+            state["last"] = pct
+            print(f"building noise table: {pct}% of {total:,} floats", file=sys.stderr, flush=True)
+
+    return cb
+
+
+def open_table(identity, cache_dir, noise_file, con):
+    """The table a genome names, built into the cache on first use."""
+    return noise_mod.open_for(identity, cache_dir, noise_file, progress=build_progress(con))
+
+
+def print_json(obj) -> None:
+    click.echo(json.dumps(obj, indent=2, sort_keys=True))

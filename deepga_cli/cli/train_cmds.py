@@ -1,0 +1,151 @@
+"""`deepga train` and `deepga resume`: run the GA or random search, show progress, print the elite."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import click
+
+from deepga_cli.cli.common import build_progress, console
+from deepga_cli.cli.render import TrainDisplay
+from deepga_cli.engine import run as run_mod
+from deepga_cli.engine.config import ALGORITHMS, RunOptions
+from deepga_cli.engine.evaluate import TEST_MAX_FRAMES, evaluate
+from deepga_cli.engine.presets import PRESETS, TEST_EPISODES
+from deepga_cli.genome import dga
+from deepga_cli.genome.arch import INIT_RULES
+from deepga_cli.policies.registry import ARCHITECTURES
+
+
+class Frames(click.ParamType):
+    """A count of game frames, accepting 1e9 and 1_000_000 as well as 1000000."""
+
+    name = "frames"
+
+    def convert(self, value, param, ctx):
+        if isinstance(value, int):
+            return value
+        text = str(value).replace("_", "").replace(",", "")
+        try:
+            f = float(text)
+        except ValueError:
+            self.fail(f"{value!r} is not a number of frames (examples: 1e9, 5000000)", param, ctx)
+        if not f.is_integer() or f <= 0:
+            self.fail(f"{value!r} must be a whole number of frames > 0", param, ctx)
+        return int(f)
+
+
+def _schedule(ctx, param, value):
+    """Parse --sigma-schedule 'GEN:SIGMA,GEN:SIGMA'."""
+    if not value:
+        return ()
+    out = []
+    for part in value.split(","):
+        try:
+            g, s = part.split(":")
+            out.append((int(g), float(s)))
+        except ValueError:
+            raise click.BadParameter(f"{part!r} is not GENERATION:SIGMA (example: 1000:0.001)") from None
+    return tuple(out)
+
+
+def _options(f):
+    opts = [
+        click.option("--preset", type=click.Choice(sorted(PRESETS)), default="atari", show_default=True,
+                     help="Starting values for every option below (quickstart: a few minutes on a laptop)."),
+        click.option("--env", default=None, help="Environment: an Atari game (Frostbite, Skiing, ...) or id."),
+        click.option("--algo", type=click.Choice(ALGORITHMS), default=None, help="ga: the simple GA; rs: random search."),
+        click.option("--arch", type=click.Choice(sorted(ARCHITECTURES)), default=None, help="Network."),
+        click.option("--init", type=click.Choice(INIT_RULES), default=None, help="Weight initialisation rule."),
+        click.option("--frames", type=Frames(), default=None, help="Budget in game frames (e.g. 1e9)."),
+        click.option("--generations", type=click.IntRange(1), default=None, help="Stop after this many generations too."),
+        click.option("--population", type=int, default=None, help="Offspring per generation, N (the elite is the +1)."),
+        click.option("--truncation", type=int, default=None, help="Parents per generation, T."),
+        click.option("--sigma", type=float, default=None, help="Mutation power."),
+        click.option("--sigma-schedule", callback=_schedule, default=None,
+                     help="Sigma from given generations on, e.g. 1000:0.001."),
+        click.option("--episodes", type=int, default=None, help="Training episodes per individual."),
+        click.option("--elite-candidates", type=int, default=None, help="Candidates re-evaluated for the elite."),
+        click.option("--elite-episodes", type=int, default=None, help="Re-evaluation episodes per candidate (0: none)."),
+        click.option("--max-episode-frames", type=Frames(), default=None, help="Cap of one episode in game frames."),
+        click.option("--seed", type=click.IntRange(0, 2**63 - 1), default=None, help="Run seed."),
+        click.option("--noise-length", type=click.IntRange(1, 2**32), default=None,
+                     help="Noise table length (a prefix of the paper's table)."),
+    ]
+    for o in reversed(opts):
+        f = o(f)
+    return f
+
+
+def _speed_options(f):
+    f = click.option("--workers", type=click.IntRange(0), default=0, show_default=True,
+                     help="Evaluation processes (0: one per CPU; 1: in this process).")(f)
+    f = click.option("--slots", type=click.IntRange(1, 1024), default=16, show_default=True,
+                     help="Episodes each worker plays at once.")(f)
+    f = click.option("--device", type=click.Choice(["cpu", "cuda"]), default="cpu", show_default=True)(f)
+    f = click.option("--quiet", is_flag=True, help="Print only the final summary.")(f)
+    f = click.option("--cache-dir", type=click.Path(file_okay=False, path_type=Path), envvar="DEEPGA_CACHE_DIR",
+                     default=None, show_envvar=True, help="Cache folder for noise tables.")(f)
+    return f
+
+
+@click.command("train")
+@_options
+@_speed_options
+@click.option("--out", type=click.Path(file_okay=False, path_type=Path), default=None,
+              help="Run folder [default: runs/ENV-ALGO-seedSEED].")
+@click.option("--force", is_flag=True, help="Overwrite an existing run in --out.")
+@click.option("--test-episodes", type=click.IntRange(0), default=None,
+              help="Test episodes to score best.dga with at the end [default: from the preset; quickstart 8].")
+def train_cmd(preset, workers, slots, device, quiet, cache_dir, out, force, test_episodes, **values):
+    """Train with the GA (or random search) until the frame budget is spent.
+
+    Writes a run folder: config.json, log.jsonl, elite.dga, best.dga and
+    checkpoint.dga (every generation, atomically); `deepga resume` continues it.
+    """
+    base = PRESETS[preset]
+    changes = {k: v for k, v in values.items() if v is not None and (k != "sigma_schedule" or v)}
+    config = base.replace(**changes)
+    out = out or Path("runs") / f"{config.env.replace('/', '_')}-{config.algo}-seed{config.seed}"
+    con = console(quiet)
+    options = RunOptions(workers=workers, slots=slots, device=device)
+    run = run_mod.start(out, config, options, force=force, cache_dir=cache_dir, progress=build_progress(con))
+    _drive(run, con, quiet)
+    n = TEST_EPISODES.get(preset, 0) if test_episodes is None else test_episodes
+    if n and run.strategy.best is not None:
+        _test(run, n, console())
+
+
+@click.command("resume")
+@click.argument("run_folder", type=click.Path(exists=True, file_okay=False, path_type=Path))
+@click.option("--frames", type=Frames(), default=None, help="New budget in game frames.")
+@click.option("--generations", type=click.IntRange(1), default=None, help="New generation limit.")
+@_speed_options
+def resume_cmd(run_folder, frames, generations, workers, slots, device, quiet, cache_dir):
+    """Continue RUN_FOLDER from its last checkpoint (optionally with a new budget)."""
+    con = console(quiet)
+    options = RunOptions(workers=workers, slots=slots, device=device)
+    run = run_mod.resume(run_folder, frames, generations, options, cache_dir=cache_dir, progress=build_progress(con))
+    _drive(run, con, quiet)
+
+
+def _test(run, episodes: int, con) -> None:
+    """Score best.dga on fresh test episodes (the paper's protocol, fewer episodes)."""
+    best = dga.read_genome(run.folder / "best.dga")
+    con.print(f"testing best.dga on {episodes} episodes (up to 30 random no-ops, cap {TEST_MAX_FRAMES:,} frames) ...")
+    s = evaluate(best, run.table, episodes, seed=0, workers=run.options.workers, slots=run.options.slots,
+                 device=run.options.device).summary()
+    con.print(f"[bold]best elite test score[/]: mean {s['mean']:.1f}, median {s['median']:.1f}, "
+              f"min {s['min']:.0f}, max {s['max']:.0f} over {s['episodes']} episodes"
+              f" (full protocol: deepga eval {run.folder / 'best.dga'} --episodes 200)")
+
+
+def _drive(run, con, quiet: bool) -> None:
+    display = TrainDisplay(con, run, quiet)
+    with display:
+        for record in run_mod.train(run):
+            display.update(record)
+    display.summary()
+
+
+COMMANDS = [train_cmd, resume_cmd]

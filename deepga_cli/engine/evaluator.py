@@ -1,0 +1,222 @@
+"""Evaluators: play a strategy's tasks inline or in worker processes; same interface, same results.
+
+Only seeds cross process boundaries (DESIGN.md invariant 3): each generation
+the parents are broadcast as seed lists, then every episode travels as a
+reference to its parent plus one (offset, sigma) pair and a reset seed; each
+worker rebuilds weights from the shared memory-mapped noise table.  Workers
+pull small chunks of episodes from one queue, so a slow worker never holds
+up the others, and which worker plays an episode never changes its outcome.
+"""
+
+from __future__ import annotations
+
+import multiprocessing as mp
+import os
+import queue
+import traceback
+
+import torch
+
+from deepga_cli.engine.strategies import Outcome, Task
+from deepga_cli.engine.worker import Episode, EpisodeRunner
+from deepga_cli.errors import DeepgaError
+from deepga_cli.genome.arch import Architecture
+from deepga_cli.genome.genome import Genome
+from deepga_cli.genome.noise import NoiseIdentity, NoiseTable
+
+
+class EvaluatorError(DeepgaError):
+    """A worker failed; the message carries its traceback's last line."""
+
+
+def encode(genome: Genome, parent_index: dict) -> tuple:
+    """The wire form of a genome: a parent reference plus one mutation where possible."""
+    i = parent_index.get(genome)
+    if i is not None:
+        return ("=", i)
+    p = genome.parent
+    if p is not None:
+        i = parent_index.get(p)
+        if i is not None:
+            return ("+", i, genome.offsets[-1], genome.sigmas[-1])
+    return ("g", genome.init, genome.offsets, genome.sigmas)
+
+
+def decode_wire(msg: tuple, parents: list[Genome]) -> Genome:
+    """Inverse of `encode` given the same parents."""
+    if msg[0] == "=":
+        return parents[msg[1]]
+    if msg[0] == "+":
+        return parents[msg[1]].child(msg[2], msg[3])
+    return Genome(msg[1], tuple(msg[2]), tuple(msg[3]))
+
+
+def _episodes(tasks: list[Task]):
+    for t, task in enumerate(tasks):
+        for e, seed in enumerate(task.seeds):
+            yield (t, e), task.genome, seed
+
+
+def _assemble(tasks: list[Task], results: dict) -> list[Outcome]:
+    out = []
+    for t, task in enumerate(tasks):
+        eps = [results[(t, e)] for e in range(len(task.seeds))]
+        out.append(Outcome(tuple(r for r, _ in eps), tuple(f for _, f in eps)))
+    return out
+
+
+class WorkerSetup:
+    """Everything a worker needs to build its runner (picklable: names and seeds, no weights)."""
+
+    def __init__(self, env_spec, arch: Architecture, noise_path: str, noise: NoiseIdentity, n_slots: int,
+                 max_frames: int, device: str = "cpu", obs_norm=None):
+        self.env_spec, self.arch_json, self.noise_path = env_spec, arch.to_json(), noise_path
+        self.noise_json, self.n_slots, self.max_frames = noise.to_json(), n_slots, max_frames
+        self.device, self.obs_norm = device, obs_norm
+
+    def runner(self, table: NoiseTable | None = None) -> EpisodeRunner:
+        if table is None:
+            table = NoiseTable.open_file(self.noise_path)
+            table.require(NoiseIdentity.from_json(self.noise_json), "run")
+        return EpisodeRunner(self.env_spec, Architecture.from_json(self.arch_json), table, self.n_slots,
+                             self.max_frames, self.device, self.obs_norm)
+
+
+class InlineEvaluator:
+    """Plays everything in this process (one worker, no start-up cost)."""
+
+    def __init__(self, setup: WorkerSetup, table: NoiseTable | None = None):
+        torch.set_num_threads(1)  # one thread per worker: results never depend on thread count
+        self.runner = setup.runner(table)
+        self.bytes_sent = 0
+
+    def evaluate(self, tasks: list[Task], parents: list[Genome]) -> list[Outcome]:
+        self.runner.set_parents(parents)
+        eps = [Episode(k, g, s) for k, g, s in _episodes(tasks)]
+        results = {k: (r, f) for k, r, f in self.runner.run(eps)}
+        return _assemble(tasks, results)
+
+    def close(self) -> None:
+        self.runner.close()
+
+
+def _worker_main(wid: int, setup: WorkerSetup, ctrl, tasks_q, results_q) -> None:
+    torch.set_num_threads(1)
+    try:
+        runner = setup.runner()
+        results_q.put(("ready", wid))
+        while True:
+            msg = ctrl.get()
+            if msg is None:
+                break
+            parents = [decode_wire(m, []) for m in msg]
+            runner.set_parents(parents)
+
+            def more():
+                chunk = tasks_q.get()
+                if chunk is None:
+                    return []
+                return [Episode(k, decode_wire(g, parents), s) for k, g, s in chunk]
+
+            buf = []
+            for key, ret, frames in runner.run([], more):
+                buf.append((key, ret, frames))
+                if len(buf) >= 16:
+                    results_q.put(("r", buf))
+                    buf = []
+            results_q.put(("r", buf))
+            results_q.put(("done", wid))
+        runner.close()
+    except BaseException as e:  # report, don't hang the driver
+        results_q.put(("error", wid, f"{type(e).__name__}: {e}", traceback.format_exc()))
+
+
+class ProcessEvaluator:
+    """Worker processes sharing the memory-mapped noise table; only seeds travel."""
+
+    def __init__(self, setup: WorkerSetup, n_workers: int, chunk: int | None = None):
+        ctx = mp.get_context("spawn")
+        self.n = n_workers
+        self.chunk = chunk or max(1, setup.n_slots // 2)
+        self.tasks_q = ctx.Queue()
+        self.results_q = ctx.Queue()
+        self.ctrls = [ctx.Queue() for _ in range(n_workers)]
+        self.procs = [
+            ctx.Process(target=_worker_main, args=(i, setup, self.ctrls[i], self.tasks_q, self.results_q), daemon=True)
+            for i in range(n_workers)
+        ]
+        for p in self.procs:
+            p.start()
+        self.bytes_sent = 0
+        ready = 0
+        while ready < n_workers:
+            msg = self._get()
+            if msg[0] == "ready":
+                ready += 1
+
+    def _get(self):
+        while True:
+            try:
+                msg = self.results_q.get(timeout=1.0)
+            except queue.Empty:
+                dead = [p for p in self.procs if not p.is_alive()]
+                if dead:
+                    raise EvaluatorError(
+                        f"evaluation worker (pid {dead[0].pid}) died with exit code {dead[0].exitcode};"
+                        " resume the run with `deepga resume`"
+                    ) from None
+                continue
+            if msg[0] == "error":
+                raise EvaluatorError(f"evaluation worker {msg[1]} failed: {msg[2]}\n{msg[3]}")
+            return msg
+
+    def evaluate(self, tasks: list[Task], parents: list[Genome]) -> list[Outcome]:
+        import pickle  # only to count the bytes the queues carry (the wire), never to read files
+
+        index = {g: i for i, g in enumerate(parents)}
+        wire_parents = [encode(g, {}) for g in parents]
+        for c in self.ctrls:
+            c.put(wire_parents)
+        items = [(k, encode(g, index), s) for k, g, s in _episodes(tasks)]
+        self.bytes_sent += len(pickle.dumps(wire_parents)) * self.n
+        for i in range(0, len(items), self.chunk):
+            chunk = items[i : i + self.chunk]
+            self.bytes_sent += len(pickle.dumps(chunk))
+            self.tasks_q.put(chunk)
+        for _ in range(self.n):
+            self.tasks_q.put(None)
+        results, done = {}, 0
+        while done < self.n:
+            msg = self._get()
+            if msg[0] == "r":
+                for key, ret, frames in msg[1]:
+                    results[key] = (ret, frames)
+            elif msg[0] == "done":
+                done += 1
+        return _assemble(tasks, results)
+
+    def close(self) -> None:
+        for c in self.ctrls:
+            try:
+                c.put(None)
+            except (OSError, ValueError):
+                pass
+        for p in self.procs:
+            p.join(timeout=5)
+            if p.is_alive():
+                p.kill()
+
+
+def default_workers() -> int:
+    try:
+        return len(os.sched_getaffinity(0))
+    except AttributeError:
+        return os.cpu_count() or 1
+
+
+def make_evaluator(setup: WorkerSetup, workers: int, table: NoiseTable | None = None):
+    """Inline for one worker, processes for more (0 = one per CPU)."""
+    n = workers or default_workers()
+    if n == 1:
+        return InlineEvaluator(setup, table)
+    return ProcessEvaluator(setup, n)

@@ -1,0 +1,239 @@
+"""The run loop: frame budget, run folder, atomic checkpoints, exact resume.
+
+A run folder holds ``config.json`` (the resolved config), ``log.jsonl`` (one
+record per generation), ``elite.dga`` (the current elite), ``best.dga`` (the
+best elite so far by its re-evaluation mean) and ``checkpoint.dga`` (a
+population file: parents, elite, best and the loop's state).  Every file is
+replaced atomically each generation, in the order elite, best, checkpoint,
+log; resume trusts the checkpoint and mends the log to match it, so a run
+killed at any instant resumes to the same result as one never killed.
+
+Budget: a generation starts only while fewer than `frames` game frames have
+been spent; the generation that crosses the budget is finished (elite
+selection included), so a run overshoots by less than one generation.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+from deepga_cli import __version__
+from deepga_cli.engine.config import RunOptions, TrainConfig
+from deepga_cli.engine.evaluator import WorkerSetup, make_evaluator
+from deepga_cli.engine.strategies import STRATEGIES, Strategy
+from deepga_cli.envs import env_info, resolve_env
+from deepga_cli.errors import CheckpointWriteError, RunFolderError
+from deepga_cli.genome import dga
+from deepga_cli.genome.atomic import fsync_dir, write_atomic
+from deepga_cli.genome.noise import GENERATOR, NoiseSpec, NoiseTable
+from deepga_cli.policies.registry import build_architecture
+
+RUN_FILES = ("config.json", "log.jsonl", "elite.dga", "best.dga", "checkpoint.dga")
+TIMING_KEYS = ("wall_s", "fps", "eta_s")  # the only log fields that differ between identical runs
+
+
+@dataclass
+class Run:
+    """A run folder opened for training: its config, strategy and state."""
+
+    folder: Path
+    config: TrainConfig
+    options: RunOptions
+    strategy: Strategy
+    table: NoiseTable
+    arch: object
+    env_spec: object
+    frames_total: int = 0
+    wall_s: float = 0.0
+
+    @property
+    def run_id(self) -> str:
+        return run_id(self.config)
+
+
+def run_id(config: TrainConfig) -> str:
+    """A run's name derived from what it computes, budget aside (so identical runs write identical files)."""
+    d = {k: v for k, v in config.to_json().items() if k not in ("frames", "generations")}
+    return hashlib.sha256(json.dumps(d, sort_keys=True).encode()).hexdigest()[:12]
+
+
+def _setup(folder: Path, config: TrainConfig, options: RunOptions, cache_dir, progress) -> Run:
+    spec = resolve_env(config.env)
+    info = env_info(spec)
+    arch = build_architecture(config.arch, info.obs_shape, info.n_outputs, init=config.init)
+    table = NoiseTable.open(NoiseSpec(GENERATOR, config.noise_seed, config.noise_length), cache_dir, progress=progress)
+    if len(table) < arch.n_params:
+        from deepga_cli.errors import ConfigError
+
+        raise ConfigError(
+            f"--noise-length {len(table):,} is shorter than the network ({arch.n_params:,} parameters);"
+            f" use --noise-length >= {arch.n_params:,}"
+        )
+    strategy = STRATEGIES[config.algo](config, arch.n_params, len(table))
+    return Run(folder, config, options, strategy, table, arch, spec)
+
+
+def start(folder, config: TrainConfig, options: RunOptions = RunOptions(), force: bool = False,
+          cache_dir=None, progress=None) -> Run:
+    """Create a run folder (refusing an existing run unless `force`) and return the run."""
+    folder = Path(folder)
+    existing = [f for f in RUN_FILES if (folder / f).exists()]
+    if existing and not force:
+        raise RunFolderError(
+            f"run folder {folder} already holds a run ({', '.join(existing)});"
+            f" continue it with `deepga resume {folder}` or overwrite it with --force"
+        )
+    run = _setup(folder, config, options, cache_dir, progress)
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+        for f in existing:
+            (folder / f).unlink()
+        _write_config(run)
+    except OSError as e:
+        raise CheckpointWriteError(_io_message(folder, e)) from None
+    return run
+
+
+def _write_config(run: Run) -> None:
+    doc = {
+        "deepga": __version__,
+        "run_id": run.run_id,
+        "config": run.config.to_json(),
+        "options": {"workers": run.options.workers, "slots": run.options.slots, "device": run.options.device},
+        "env": {"id": run.env_spec.id, "profile": run.config.profile},
+        "arch": run.arch.to_json(),
+        "n_params": run.arch.n_params,
+        "noise": run.table.identity.to_json(),
+    }
+    write_atomic(run.folder / "config.json", json.dumps(doc, indent=2, sort_keys=True).encode())
+
+
+def resume(folder, frames: int | None = None, generations: int | None = None, options: RunOptions | None = None,
+           cache_dir=None, progress=None) -> Run:
+    """Open a run folder at its last checkpoint; `frames`/`generations` replace the budget."""
+    folder = Path(folder)
+    try:
+        doc = json.loads((folder / "config.json").read_text())
+        config = TrainConfig.from_json(doc["config"])
+    except FileNotFoundError:
+        raise RunFolderError(f"{folder} is not a run folder (no config.json); start one with `deepga train --out {folder}`") from None
+    except (ValueError, KeyError, TypeError) as e:
+        raise RunFolderError(f"{folder}/config.json is unreadable ({e}); it was not written by deepga train") from None
+    changes = {}
+    if frames is not None:
+        changes["frames"] = frames
+    if generations is not None:
+        changes["generations"] = generations
+    config = config.replace(**changes)
+    if options is None:
+        o = doc.get("options", {})
+        options = RunOptions(workers=o.get("workers", 0), slots=o.get("slots", 16), device=o.get("device", "cpu"))
+    run = _setup(folder, config, options, cache_dir, progress)
+    ckpt = folder / "checkpoint.dga"
+    if ckpt.exists():
+        pop = dga.read(ckpt)
+        if not isinstance(pop, dga.PopulationFile) or pop.state.get("run_id") != run_id(config):
+            raise RunFolderError(f"{ckpt} does not belong to the run in {folder}/config.json")
+        run.table.require(pop.noise, "checkpoint")
+        run.strategy.restore(list(pop.genomes), pop.state["strategy"])
+        run.frames_total = int(pop.state["frames_total"])
+        run.wall_s = float(pop.state["wall_s"])
+        _mend_log(folder, run.strategy.generation, pop.state.get("last_record"))
+    else:
+        _mend_log(folder, 0, None)
+    try:
+        _write_config(run)
+    except OSError as e:
+        raise CheckpointWriteError(_io_message(folder, e)) from None
+    return run
+
+
+def _mend_log(folder: Path, generation: int, last_record: dict | None) -> None:
+    """Keep the log's complete records up to `generation`; re-add the checkpoint's last one if missing."""
+    path = folder / "log.jsonl"
+    kept = []
+    if path.exists():
+        for line in path.read_text().splitlines():
+            try:
+                rec = json.loads(line)
+            except ValueError:
+                break  # a line cut short by a kill: it and what follows are dropped
+            if rec.get("generation", 0) > generation:
+                break
+            kept.append(line)
+    if generation and (not kept or json.loads(kept[-1])["generation"] < generation) and last_record:
+        kept.append(json.dumps(last_record, sort_keys=True))
+    write_atomic(path, "".join(line + "\n" for line in kept).encode())
+
+
+def _io_message(where, e: OSError) -> str:
+    return (f"cannot write the run folder {where}: {e.strerror or e} ({e.filename or where});"
+            " the previous checkpoint is intact; free space or fix permissions, then `deepga resume`")
+
+
+def _genome_file(run: Run, genome, score: float, generation: int, role: str) -> dga.GenomeFile:
+    meta = {"deepga": __version__, "run_id": run.run_id, "generation": generation, "fitness": score,
+            "role": role, "algo": run.config.algo}
+    return dga.GenomeFile(genome, run.table.identity, run.arch, {"id": run.env_spec.id, "profile": run.config.profile},
+                          meta=meta)
+
+
+def _checkpoint(run: Run, record: dict) -> None:
+    s = run.strategy
+    genomes, state = s.state()
+    pop = dga.PopulationFile(
+        tuple(genomes), run.table.identity, run.arch, {"id": run.env_spec.id, "profile": run.config.profile},
+        state={"run_id": run.run_id, "strategy": state, "frames_total": run.frames_total, "wall_s": run.wall_s,
+               "last_record": record},
+        meta={"deepga": __version__, "run_id": run.run_id, "generation": s.generation},
+    )
+    folder = run.folder
+    try:
+        dga.write(folder / "elite.dga", _genome_file(run, s.elite, s.elite_score, s.generation, "elite"))
+        dga.write(folder / "best.dga", _genome_file(run, s.best, s.best_score, s.best_generation, "best"))
+        dga.write(folder / "checkpoint.dga", pop)
+        with open(folder / "log.jsonl", "a") as f:
+            f.write(json.dumps(record, sort_keys=True) + "\n")
+            f.flush()
+            os.fsync(f.fileno())
+        fsync_dir(folder)
+    except OSError as e:
+        raise CheckpointWriteError(_io_message(folder, e)) from None
+
+
+def budget_left(run: Run) -> bool:
+    c = run.config
+    if run.frames_total >= c.frames:
+        return False
+    return c.generations is None or run.strategy.generation < c.generations
+
+
+def train(run: Run):
+    """Run generations until the budget is spent, yielding one record (a dict) per generation."""
+    setup = WorkerSetup(run.env_spec, run.arch, str(run.table.path), run.table.identity, run.options.slots,
+                        run.config.max_episode_frames, run.options.device)
+    if not budget_left(run):
+        return
+    evaluator = make_evaluator(setup, run.options.workers, run.table)
+    try:
+        while budget_left(run):
+            t0 = time.perf_counter()
+            record = None
+            while record is None:
+                tasks = run.strategy.ask()
+                outcomes = evaluator.evaluate(tasks, run.strategy.parents)
+                record = run.strategy.tell(outcomes)
+            dt = time.perf_counter() - t0
+            run.frames_total += record["generation_frames"]
+            run.wall_s += dt
+            record = dict(record, frames=run.frames_total, wall_s=round(run.wall_s, 3),
+                          fps=round(record["generation_frames"] / max(dt, 1e-9), 1))
+            _checkpoint(run, record)
+            yield record
+    finally:
+        evaluator.close()
