@@ -229,3 +229,23 @@ def test_cli_train_then_resume(tmp_path, noise_cache):
     r = CliRunner().invoke(cli, ["resume", str(folder), "--generations", "5", "--cache-dir", str(noise_cache)])
     assert r.exit_code == 0, r.output
     assert "gen     5" in r.output
+
+
+def test_eval_is_deterministic_across_workers(straight, noise_cache):
+    folder, _ = straight
+    runs = []
+    for workers in ("1", "2"):
+        r = CliRunner().invoke(cli, ["eval", str(folder / "best.dga"), "--episodes", "4", "--max-frames", "240",
+                                     "--workers", workers, "--slots", "2", "--json", "--cache-dir", str(noise_cache)])
+        assert r.exit_code == 0, r.output
+        runs.append(json.loads(r.output))
+    assert runs[0] == runs[1]
+    s = runs[0]
+    assert s["episodes"] == 4 and len(s["scores"]) == 4 and s["frames"] == sum(s["episode_frames"])
+    assert s["ci95_median"][0] <= s["median"] <= s["ci95_median"][1]
+    assert s["mean"] == pytest.approx(sum(s["scores"]) / 4)
+
+
+def test_envs_lists_the_paper_games():
+    r = CliRunner().invoke(cli, ["envs"])
+    assert r.exit_code == 0 and "Frostbite" in r.output and "Zaxxon" in r.output

@@ -148,4 +148,16 @@ def _drive(run, con, quiet: bool) -> None:
     display.summary()
 
 
-COMMANDS = [train_cmd, resume_cmd]
+@click.command("envs")
+@click.option("--all", "show_all", is_flag=True, help="List every Atari game ale-py ships, not only the paper's 13.")
+def envs_cmd(show_all):
+    """List the environments `deepga train --env` accepts."""
+    from deepga_cli.envs import PAPER_ATARI_GAMES, env_names
+
+    names = env_names() if show_all else list(PAPER_ATARI_GAMES)
+    con = console()
+    con.print(("Atari games shipped with ale-py:" if show_all else "The paper's 13 Atari games (--all for every game):"))
+    con.print("  " + ", ".join(names))
+
+
+COMMANDS = [train_cmd, resume_cmd, envs_cmd]
