@@ -46,6 +46,10 @@ class EnvError(DeepgaError):
     """An environment that cannot be built or run as asked."""
 
 
+class SeedListError(DeepgaError):
+    """A published seed list (the paper authors' JSON genome) that is not well formed."""
+
+
 # --- .dga reader errors: one class per way a file can be wrong (formats/dga.md) ---
 
 

@@ -73,7 +73,7 @@ def test_unknown_name_without_close_match_says_how_to_list():
 
 
 def test_unknown_profile_names_the_choices():
-    with pytest.raises(UnknownNameError, match=r"profile 'dqn-v0' .* choose one of \['deepga-v1'\]"):
+    with pytest.raises(UnknownNameError, match=r"profile 'dqn-v0' .* choose one of \['deepga-v1', 'paper-2018'\]"):
         resolve_env("Pong", profile="dqn-v0")
     assert resolve_env("Pong", profile="deepga-v1").profile == "deepga-v1"
 

@@ -12,6 +12,7 @@ from deepga_cli.engine import run as run_mod
 from deepga_cli.engine.config import ALGORITHMS, RunOptions
 from deepga_cli.engine.evaluate import TEST_MAX_FRAMES, evaluate
 from deepga_cli.engine.presets import PRESETS, TEST_EPISODES
+from deepga_cli.envs import FAMILIES
 from deepga_cli.genome import dga
 from deepga_cli.genome.arch import INIT_RULES
 from deepga_cli.policies.registry import ARCHITECTURES
@@ -49,6 +50,9 @@ def _schedule(ctx, param, value):
     return tuple(out)
 
 
+_PROFILES = sorted({p for family in FAMILIES.values() for p in family.profiles})
+
+
 def _options(f):
     opts = [
         click.option("--preset", type=click.Choice(sorted(PRESETS)), default="atari", show_default=True,
@@ -71,6 +75,8 @@ def _options(f):
         click.option("--seed", type=click.IntRange(0, 2**63 - 1), default=None, help="Run seed."),
         click.option("--noise-length", type=click.IntRange(1, 2**32), default=None,
                      help="Noise table length (a prefix of the paper's table)."),
+        click.option("--preprocessing", "profile", type=click.Choice(_PROFILES), default=None,
+                     help="Observation pipeline: deepga-v1 (fast C++ env) or paper-2018 (the authors' own)."),
     ]
     for o in reversed(opts):
         f = o(f)

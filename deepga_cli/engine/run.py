@@ -63,7 +63,7 @@ def run_id(config: TrainConfig) -> str:
 
 
 def _setup(folder: Path, config: TrainConfig, options: RunOptions, cache_dir, progress) -> Run:
-    spec = resolve_env(config.env)
+    spec = resolve_env(config.env, profile=config.profile)
     info = env_info(spec)
     arch = build_architecture(config.arch, info.obs_shape, info.n_outputs, init=config.init)
     table = NoiseTable.open(NoiseSpec(GENERATOR, config.noise_seed, config.noise_length), cache_dir, progress=progress)

@@ -103,9 +103,15 @@ class Family:
     default_max_frames: int  # episode cap when a caller gives none, in the family's frame unit
 
 
+# Profiles played by a module other than their family's: (family, profile) -> module.
+# "paper-2018" is the authors' own pipeline (shared/reference/published_genomes.md).
+PROFILE_MODULES: Mapping[tuple[str, str], str] = MappingProxyType({
+    ("atari", "paper-2018"): "deepga_cli.envs.paper2018",
+})
+
 FAMILIES: Mapping[str, Family] = MappingProxyType({
-    "atari": Family("ALE/", ATARI_GAMES, tuple(ATARI_PROFILES), ATARI_DEFAULT_PROFILE,
-                    "deepga_cli.envs.atari", 20_000),
+    "atari": Family("ALE/", ATARI_GAMES, tuple(dict.fromkeys([*ATARI_PROFILES, "paper-2018"])),
+                    ATARI_DEFAULT_PROFILE, "deepga_cli.envs.atari", 20_000),
 })
 
 _VERSION = re.compile(r"-v\d+$", re.IGNORECASE)  # "ALE/Pong-v5": the suffix picks no settings here
@@ -182,7 +188,7 @@ def _module(spec: EnvSpec):
         raise UnknownNameError(
             f"env family {spec.family!r} of {spec.id!r} is not known; choose one of {list(FAMILIES)}"
         )
-    return importlib.import_module(FAMILIES[spec.family].module)
+    return importlib.import_module(PROFILE_MODULES.get((spec.family, spec.profile), FAMILIES[spec.family].module))
 
 
 def env_info(spec: EnvSpec) -> EnvInfo:
@@ -191,7 +197,7 @@ def env_info(spec: EnvSpec) -> EnvInfo:
 
 
 def make_slots(spec: EnvSpec, n_slots: int, max_frames: int | None = None, num_threads: int = 1):
-    """`n_slots` episode slots of `spec` for an evaluator (Atari: `AtariSlots`).
+    """`n_slots` episode slots of `spec` for an evaluator (Atari "deepga-v1": `SnapshotSlots`).
 
     `max_frames` caps each episode, in game frames after the reset; None
     takes the family's default (Atari: 20,000, the paper's training cap).
