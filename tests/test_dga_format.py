@@ -1,0 +1,429 @@
+"""The .dga format v1 against formats/dga.md: golden bytes, round trips, and one error per defect."""
+
+from __future__ import annotations
+
+import hashlib
+import importlib.util
+import json
+import struct
+import zlib
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from deepga_cli import errors
+from deepga_cli.genome import dga
+from deepga_cli.genome.decode import decode, decode_naive
+from deepga_cli.genome.export import params_sha256
+from deepga_cli.genome.genome import Genome
+from deepga_cli.genome.noise import NoiseIdentity, NoiseSpec, NoiseTable, open_for
+from deepga_cli.policies.registry import atari_large, mlp
+
+ROOT = Path(__file__).resolve().parents[1]
+VECTORS = ROOT / "formats" / "vectors"
+ARCH = mlp((8,), 3, hidden=(16,))
+ENV = {"id": "LunarLander-v3", "profile": "deepga-v1"}
+
+
+def _load_make_vectors():
+    spec = importlib.util.spec_from_file_location("make_vectors", VECTORS / "make_vectors.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+make_vectors = _load_make_vectors()
+GOLDEN = json.loads((VECTORS / "vectors.json").read_text())
+
+
+@pytest.fixture(scope="session")
+def table(tmp_path_factory):
+    return NoiseTable.open(make_vectors.TABLE, cache_dir=tmp_path_factory.getbasetemp() / "deepga-cache")
+
+
+@pytest.fixture(scope="module")
+def noise(table):
+    return table.identity
+
+
+# --- crafting files byte by byte -------------------------------------------------------
+
+
+def parts(data: bytes) -> tuple[dict, bytes, int, int]:
+    """(header object, body bytes, kind, flags) of a valid file."""
+    kind, flags, hlen = data[10], data[11], struct.unpack_from("<I", data, 12)[0]
+    raw = data[16 : 16 + hlen]
+    if flags & 1:
+        raw = zlib.decompress(raw)
+    return json.loads(raw), data[16 + hlen : -32], kind, flags
+
+
+def craft(header, body: bytes = b"", *, kind=1, flags=0, version=1, magic=dga.MAGIC, hlen=None, checksum=None) -> bytes:
+    """A file from parts, with a correct checksum unless one is given; `header` may be raw bytes."""
+    raw = header if isinstance(header, bytes) else json.dumps(header).encode()
+    out = struct.pack("<8sHBBI", magic, version, kind, flags, len(raw) if hlen is None else hlen) + raw + body
+    return out + (hashlib.sha256(out).digest() if checksum is None else checksum)
+
+
+def small_file(noise, **kw) -> bytes:
+    g = Genome(100, (1, 2, 3), (0.01, 0.01, 0.02))
+    return dga.dumps_genome(dga.GenomeFile(g, noise, ARCH, ENV, **kw))
+
+
+def golden_bytes(name: str) -> bytes:
+    return (VECTORS / name).read_bytes()
+
+
+# --- golden vectors -------------------------------------------------------------------
+
+
+def test_golden_table_is_the_one_recorded(noise):
+    assert noise.to_json() == GOLDEN["noise"]
+
+
+@pytest.mark.parametrize("name", sorted(GOLDEN["files"]))
+def test_golden_file_checksum_and_size(name):
+    data = golden_bytes(name)
+    assert hashlib.sha256(data).hexdigest() == GOLDEN["files"][name]["sha256"]
+    assert len(data) == GOLDEN["files"][name]["bytes"]
+
+
+def test_writer_reproduces_every_golden_file_byte_for_byte(noise):
+    blobs = make_vectors.build_bytes(noise)
+    assert sorted(blobs) == sorted(GOLDEN["files"])
+    for name, data in blobs.items():
+        assert data == golden_bytes(name), name
+
+
+@pytest.mark.parametrize("name", sorted(GOLDEN["files"]))
+def test_golden_file_reads_and_decodes_to_its_checksum(name, table):
+    rec = GOLDEN["files"][name]
+    obj = dga.loads(golden_bytes(name))
+    assert obj.arch.n_params == rec["n_params"]
+    if rec["kind"] == "genome":
+        assert isinstance(obj, dga.GenomeFile) and len(obj.genome) == rec["n_mutations"]
+        theta = decode(obj.genome, obj.arch, table)
+        assert params_sha256(theta) == rec["params_sha256"]
+        assert params_sha256(decode_naive(obj.genome, obj.arch, table)) == rec["params_sha256"]
+    else:
+        assert isinstance(obj, dga.PopulationFile) and len(obj.genomes) == rec["n_members"]
+        got = [params_sha256(decode(g, obj.arch, table)) for g in obj.genomes]
+        assert got == rec["member_params_sha256"]
+
+
+def test_golden_objects_round_trip(noise):
+    for name, (obj, _) in make_vectors.files(noise).items():
+        back = dga.loads(golden_bytes(name))
+        if isinstance(obj, dga.GenomeFile):
+            assert back.genome == obj.genome and back.arch == obj.arch and back.meta == obj.meta
+        else:
+            assert back.genomes == obj.genomes and back.state == obj.state
+
+
+def test_golden_layout_by_hand():
+    """Decode the 5-mutation file with nothing but the spec: preamble, JSON, bits:23 seeds, checksum."""
+    data = golden_bytes("genome-mlp-5mut.dga")
+    assert data[:8] == b"\x89DGA\r\n\x1a\n"
+    version, kind, flags, hlen = struct.unpack_from("<HBBI", data, 8)
+    assert (version, kind, flags) == (1, 1, 0)
+    raw = data[16 : 16 + hlen]
+    header = json.loads(raw)
+    canonical = json.dumps(header, sort_keys=True, separators=(",", ":"), ensure_ascii=True).encode()
+    assert raw == canonical
+    assert header["sigmas"] == [[3, 0.005], [2, 0.002]]
+    assert b'"sigmas":[[3,0.005],[2,0.002]]' in raw  # shortest decimals of the float32 values
+    assert header["arrays"][0] == {"name": "seeds", "dtype": "bits:23", "shape": [6]}
+    body = data[16 + hlen : -32]
+    seed_bytes = -(-6 * 23 // 8)
+    assert len(body) == seed_bytes + 8 * 8 * 2  # 18 bytes of seeds, then obs_mean and obs_std as <f8
+    packed = int.from_bytes(body[:seed_bytes], "little")
+    seeds = [(packed >> (23 * j)) & ((1 << 23) - 1) for j in range(6)]
+    assert seeds == [4_194_301, 17, 8_388_000, 1_234_567, 77_777, 3_000_001]
+    assert packed >> (23 * 6) == 0  # padding bits are zero
+    assert np.frombuffer(body[seed_bytes : seed_bytes + 64], "<f8")[1] == 0.5
+    assert data[-32:] == hashlib.sha256(data[:-32]).digest()
+
+
+def test_seed_bits_follow_the_table_length():
+    paper = NoiseIdentity("numpy.random.RandomState.randn:float32", 123, 250_000_000, "a" * 64)
+    header, body, _, _ = parts(small_file(paper))
+    assert header["arrays"][0]["dtype"] == "bits:28"  # the paper's 28-bit seeds
+    assert len(body) == 4 * 28 // 8  # 4 seeds in 14 bytes
+
+
+# --- round trips ----------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("deflate", [False, True])
+@pytest.mark.parametrize("seed_dtype", [None, "<u4", "bits:32"])
+def test_genome_round_trip(noise, deflate, seed_dtype):
+    g = Genome(8_000_000, (0, 8_388_000, 12), (0.002, 0.002, 0.0135))
+    gf = dga.GenomeFile(
+        g, noise, mlp((5,), 2, hidden=(4, 4), init="normc"), {"id": "Hopper-v5", "profile": "deepga-v1", "frame_skip": 4},
+        obs_mean=np.array([0.0, -1.5, 2.0, 1e-9, 3.0]), obs_std=np.array([1.0, 0.5, 2.0, 1e-3, 7.0]),
+        meta={"deepga": "0.1.0", "run_id": "r1", "generation": 3, "fitness": -12.25, "created": "2024-01-01"},
+    )
+    data = dga.dumps_genome(gf, deflate=deflate, seed_dtype=seed_dtype)
+    assert data[11] == (1 if deflate else 0)
+    back = dga.loads(data)
+    assert back.genome == g and back.noise == noise and back.arch == gf.arch and back.env == gf.env
+    assert back.meta == gf.meta
+    np.testing.assert_array_equal(back.obs_mean, gf.obs_mean)
+    np.testing.assert_array_equal(back.obs_std, gf.obs_std)
+    assert dga.dumps_genome(back, deflate=deflate, seed_dtype=seed_dtype) == data
+
+
+def test_sigma_is_written_as_the_shortest_float32_decimal(noise):
+    for s, text in [(0.002, b"0.002"), (0.1, b"0.1"), (1e-05, b"1e-05"), (0.3333333432674408, b"0.33333334")]:
+        g = Genome(1, (2,), (s,))
+        raw = dga.dumps_genome(dga.GenomeFile(g, noise, ARCH, ENV))
+        assert b'"sigmas":[[1,' + text + b"]]" in raw
+        assert dga.loads(raw).genome == g
+
+
+def test_population_round_trip(noise):
+    root = Genome(10)
+    a = root.child(20, 0.002)
+    pop = (root, a, a.child(30, 0.002), a.child(31, 0.005), Genome(11).child(40, 0.002), a)
+    pf = dga.PopulationFile(
+        pop, noise, ARCH, ENV, state={"generation": 7, "best": {"score": 1.5}},
+        arrays={"fitness": np.arange(6, dtype=np.float64), "episodes": np.arange(6, dtype=np.int64),
+                "flags": np.array([1, 0, 1, 1, 0, 0], dtype=np.uint8)},
+        obs_mean=np.zeros(8), obs_std=np.ones(8), meta={"run_id": "x"},
+    )
+    for deflate in (True, False):
+        data = dga.dumps_population(pf, deflate=deflate)
+        back = dga.loads(data)
+        assert isinstance(back, dga.PopulationFile)
+        assert back.genomes == pop and back.state == pf.state and back.meta == pf.meta and back.noise == noise
+        assert sorted(back.arrays) == ["episodes", "fitness", "flags"]
+        for k, v in pf.arrays.items():
+            assert back.arrays[k].dtype == v.dtype and np.array_equal(back.arrays[k], v)
+        np.testing.assert_array_equal(back.obs_std, np.ones(8))
+        assert dga.dumps_population(back, deflate=deflate) == data
+
+
+def test_population_forest_shares_prefixes():
+    base = Genome(5)
+    for i in range(10):
+        base = base.child(100 + i, 0.002)  # 10 shared generations
+    pop = [base.child(1000 + j, 0.002) for j in range(20)] + [base] * 3
+    parent, offset, sigma, members = dga.population_nodes(pop)
+    total = sum(len(g) for g in pop)
+    assert total == 20 * 11 + 3 * 10
+    assert len(parent) == 1 + 10 + 20  # root, the shared chain, one leaf per child
+    assert len(parent) < total
+    assert parent[0] == dga.NO_PARENT and offset[0] == 5 and sigma[0] == 0
+    assert (parent[1:].astype(np.int64) < np.arange(1, len(parent))).all()
+    assert members[-1] == members[-2] == members[-3] == 10
+
+
+def test_empty_population(noise):
+    pf = dga.PopulationFile((), noise, ARCH, ENV)
+    assert dga.loads(dga.dumps_population(pf)).genomes == ()
+
+
+def test_write_and_read_files(tmp_path, noise):
+    gf = dga.loads(small_file(noise))
+    path = tmp_path / "g.dga"
+    assert dga.write(path, gf) == path.read_bytes()
+    assert dga.read_genome(path).genome == gf.genome
+    pop = tmp_path / "p.dga"
+    dga.write(pop, dga.PopulationFile((gf.genome,), noise, ARCH, ENV))
+    with pytest.raises(errors.DgaUnknownKindError, match=r"p\.dga: this is a population checkpoint \(kind 2\)"):
+        dga.read_genome(pop)
+    assert list(tmp_path.iterdir()) and not [p for p in tmp_path.iterdir() if p.suffix == ".tmp"]
+
+
+def test_readers_accept_non_canonical_json(noise):
+    header, body, kind, _ = parts(small_file(noise))
+    raw = json.dumps(dict(reversed(list(header.items()))), indent=2).encode()
+    assert dga.loads(craft(raw, body)).genome == Genome(100, (1, 2, 3), (0.01, 0.01, 0.02))
+
+
+def test_writer_refuses_a_header_over_1_mib(noise):
+    gf = dga.GenomeFile(Genome(1), noise, ARCH, ENV, meta={"note": "x" * (1 << 20)})
+    with pytest.raises(errors.DgaHeaderTooLargeError, match="exceeds the 1 MiB cap"):
+        dga.dumps_genome(gf)
+
+
+def test_error_names_the_file(tmp_path):
+    path = tmp_path / "bad.dga"
+    path.write_bytes(b"PK\x03\x04" + bytes(60))
+    with pytest.raises(errors.DgaBadMagicError) as e:
+        dga.read(path)
+    assert str(e.value).startswith(f"{path}: not a .dga file") and e.value.path == str(path)
+
+
+# --- one crafted file per reader error (formats/dga.md, "Reader errors") ----------------
+
+
+def _genome_parts(noise):
+    header, body, _, _ = parts(small_file(noise))
+    return header, body
+
+
+def _with(header, **changes):
+    h = json.loads(json.dumps(header))
+    h.update(changes)
+    return h
+
+
+def _population_parts(noise, **arrays):
+    pf = dga.PopulationFile((Genome(1).child(2, 0.1), Genome(1)), noise, ARCH, ENV)
+    header, body, _, _ = parts(dga.dumps_population(pf, deflate=False))
+    return header, body
+
+
+def _pop_with(noise, parent=None, sigma=None):
+    header, _ = _population_parts(noise)
+    p = np.array(parent if parent is not None else [dga.NO_PARENT, 0], "<u4")
+    o = np.array([1, 2], "<u4")
+    s = np.array(sigma if sigma is not None else [0.0, 0.1], "<f4")
+    m = np.array([1, 0], "<u4")
+    return craft(header, p.tobytes() + o.tobytes() + s.tobytes() + m.tobytes(), kind=2)
+
+
+def cases(noise):
+    """(error class, file bytes, message fragment): each file has exactly one defect."""
+    h, body = _genome_parts(noise)
+    good = craft(h, body)
+    assert dga.loads(good)  # the base case is valid
+    seeds = h["arrays"][0]
+    obs = {"obs_norm": {"mean": "m", "std": "s"},
+           "arrays": [seeds, {"name": "m", "dtype": "<f8", "shape": [8]}, {"name": "s", "dtype": "<f8", "shape": [8]}]}
+    nan_body = body + np.r_[np.zeros(7), np.nan].tobytes() + np.ones(8).tobytes()
+    bad_arch = json.loads(json.dumps(h["arch"]))
+    bad_arch["layers"][0]["kind"] = "lstm"
+    E = errors
+    return [
+        (E.DgaTruncatedError, good[:47], "shorter than the 48-byte minimum"),
+        (E.DgaTruncatedError, craft(h, body, hlen=5000)[:200], "its header alone needs"),
+        (E.DgaBadMagicError, craft(h, body, magic=b"\x89DGB\r\n\x1a\n"), "not a .dga file"),
+        (E.DgaBadMagicError, b"{" + good[1:], "not a .dga file"),
+        (E.DgaUnsupportedVersionError, craft(h, body, version=2), "version 2 is not supported"),
+        (E.DgaUnknownKindError, craft(h, body, kind=3), "container kind 3 is unknown"),
+        (E.DgaUnknownKindError, craft(h, body, kind=0), "container kind 0 is unknown"),
+        (E.DgaBadFlagsError, craft(h, body, flags=2), "flags byte is 0x02"),
+        (E.DgaBadFlagsError, craft(h, body, flags=0x81), "flags byte is 0x81"),
+        (E.DgaHeaderTooLargeError, craft(h, body, hlen=(1 << 20) + 1), "exceeds the 1 MiB cap"),
+        (E.DgaChecksumError, good[:100] + bytes([good[100] ^ 1]) + good[101:], "checksum does not match"),
+        (E.DgaChecksumError, good[:-1], "checksum does not match"),
+        (E.DgaChecksumError, good[:-32] + bytes(32), "checksum does not match"),
+        (E.DgaHeaderError, craft(b"\x78\x9c" + bytes(20), body, flags=1), "deflated header is corrupt"),
+        (E.DgaHeaderError, craft(zlib.compress(b" " * ((1 << 20) + 1)), body, flags=1), "at most 1 MiB"),
+        (E.DgaHeaderError, craft(zlib.compress(json.dumps(h).encode()) + b"xx", body, flags=1), "one zlib stream"),
+        (E.DgaHeaderError, craft(json.dumps(h).encode()[:-1] + b"\xff", body), "not UTF-8"),
+        (E.DgaHeaderError, craft(json.dumps(h).encode()[:-1], body), "not valid JSON"),
+        (E.DgaHeaderError, craft(b"[" * 100_000 + b"]" * 100_000, body), "nested too deeply"),
+        (E.DgaHeaderError, craft(b"[1, 2]", body), "must be a JSON object"),
+        (E.DgaHeaderError, craft(json.dumps(_with(h, meta={"x": float("nan")})).encode(), body), "NaN is not allowed"),
+        (E.DgaHeaderError, craft(_with(h, weights=[1]), body), "unknown keys ['weights']"),
+        (E.DgaHeaderError, craft({k: v for k, v in h.items() if k != "env"}, body), "lacks required keys ['env']"),
+        (E.DgaHeaderError, craft(_with(h, format="dga/2"), body), "format must be 'dga/1'"),
+        (E.DgaHeaderError, craft(_with(h, arrays={"seeds": 1}), body), "'arrays' must be a list"),
+        (E.DgaHeaderError, craft(_with(h, arrays=[dict(seeds, dtype="bits:33")]), body), "malformed"),
+        (E.DgaHeaderError, craft(_with(h, arrays=[dict(seeds, dtype="bits:07")]), body), "malformed"),
+        (E.DgaHeaderError, craft(_with(h, arrays=[dict(seeds, shape=[4.0])]), body), "malformed"),
+        (E.DgaHeaderError, craft(_with(h, arrays=[dict(seeds, shape=[-4])]), body), "malformed"),
+        (E.DgaHeaderError, craft(_with(h, arrays=[seeds, seeds]), body), "declared twice"),
+        (E.DgaHeaderError, craft(_with(h, noise=dict(h["noise"], seed="123")), body), "noise identity"),
+        (E.DgaHeaderError, craft(_with(h, noise=dict(h["noise"], sha256=h["noise"]["sha256"].upper())), body), "lowercase hex"),
+        (E.DgaHeaderError, craft(_with(h, noise=dict(h["noise"], extra=1)), body), "noise identity"),
+        (E.DgaHeaderError, craft(_with(h, env={"id": "CartPole-v1"}), body), "env must be an object"),
+        (E.DgaHeaderError, craft(_with(h, meta=[1]), body), "meta must be a JSON object"),
+        (E.DgaHeaderError, craft(_with(h, obs_norm={"mean": ["m"], "std": "s"}), body), "obs_norm must be"),
+        (E.DgaHeaderError, craft(_with(h, sigmas=[[2, 0.01], [2, 0.02]]), body), "cover 4 mutations but the genome has 3"),
+        (E.DgaHeaderError, craft(_with(h, sigmas=[[10**30, 0.01]]), body), "cover 1,000,000,000,000,000,000,000,000,000,000"),
+        (E.DgaHeaderError, craft(_with(h, sigmas=[[0, 0.01], [3, 0.01]]), body), "count >= 1"),
+        (E.DgaHeaderError, craft(_with(h, sigmas=[[True, 0.01], [2, 0.01]]), body), "count >= 1"),
+        (E.DgaHeaderError, craft(_with(h, sigmas=[[3, "0.01"]]), body), "finite float32"),
+        (E.DgaHeaderError, craft(_with(h, sigmas=[[3, 1e39]]), body), "not a finite float32"),
+        (E.DgaHeaderError, craft(_with(h, sigmas=[[3, 0.01, 1]]), body), "runs"),
+        (E.DgaHeaderError, craft(_with(h, state={}), body), "unknown keys ['state']"),  # genomes have no state
+        (E.DgaArchitectureError, craft(_with(h, arch=bad_arch), body), "kind must be one of"),
+        (E.DgaArchitectureError, craft(_with(h, arch=[1]), body), "must be a JSON object"),
+        (E.DgaBodyError, craft(h, body[:-1]), "needs 12 bytes but only 11 remain"),
+        (E.DgaBodyError, craft(h, body[:-1] + bytes([body[-1] | 0x80])), "padding bits"),
+        (E.DgaBodyError, craft(_with(h, **obs), nan_body), "non-finite floats"),
+        (E.DgaBodyError, craft(_with(h, obs_norm=obs["obs_norm"]), body), "required array 'm' is missing"),
+        (E.DgaBodyError, craft(_with(h, arrays=[dict(seeds, dtype="<u8", shape=[4])]), bytes(32)), "must have dtype in"),
+        (E.DgaBodyError, craft(_with(h, arrays=[dict(seeds, shape=[2, 2])]), body), "1 dimension"),
+        (E.DgaBodyError, craft(_with(h, arrays=[dict(seeds, shape=[0])], sigmas=[]), b""), "seeds array is empty"),
+        (E.DgaBodyError, craft(_with(h, arrays=[{"name": "x", "dtype": "<u1", "shape": [1]}], sigmas=[]), b"\0"), "'seeds' is missing"),
+        (E.DgaBodyError, craft(_with(h, arrays=[seeds, {"name": "x", "dtype": "<u1", "shape": [1]}]), body + b"\0"), "unexpected arrays"),
+        (E.DgaBodyError, _pop_with(noise, parent=[1, dga.NO_PARENT]), "not an earlier node"),
+        (E.DgaBodyError, _pop_with(noise, parent=[dga.NO_PARENT, 1]), "not an earlier node"),
+        (E.DgaBodyError, _pop_with(noise, sigma=[0.5, 0.1]), "a root's node_sigma MUST be 0"),
+        (E.DgaTrailingBytesError, craft(h, body + b"\0"), "1 bytes follow the declared arrays"),
+        (E.DgaTrailingBytesError, craft(h, body + bytes(1000)), "1,000 bytes follow"),
+    ]
+
+
+def test_every_error_class_of_the_spec_has_a_case(noise):
+    covered = {cls for cls, _, _ in cases(noise)}
+    dga_errors = {c for c in vars(errors).values() if isinstance(c, type) and issubclass(c, errors.DgaError)}
+    assert dga_errors - covered - {errors.DgaError, errors.DgaSeedRangeError} == set()
+
+
+def test_crafted_files_raise_exactly_their_error(noise):
+    for cls, data, fragment in cases(noise):
+        with pytest.raises(errors.DgaError) as e:
+            dga.loads(data)
+        assert type(e.value) is cls, (cls.__name__, type(e.value).__name__, str(e.value))
+        assert fragment in str(e.value), (fragment, str(e.value))
+        assert "\n" not in str(e.value) and len(str(e.value)) < 600
+
+
+def test_member_pointing_past_the_nodes(noise):
+    header, body = _population_parts(noise)
+    m = np.array([1, 7], "<u4").tobytes()
+    with pytest.raises(errors.DgaBodyError, match="points at node 7 of 2"):
+        dga.loads(craft(header, body[:-8] + m, kind=2))
+
+
+def test_population_node_arrays_must_agree(noise):
+    header, body = _population_parts(noise)
+    header = json.loads(json.dumps(header))
+    header["arrays"][2]["shape"] = [1]  # node_sigma one short
+    with pytest.raises(errors.DgaBodyError, match="node arrays differ in length"):
+        dga.loads(craft(header, body[:16] + body[16:20] + body[24:], kind=2))
+
+
+def test_errors_come_in_the_spec_order(noise):
+    h, body = _genome_parts(noise)
+    # a schema error and trailing bytes: the header is checked first
+    assert_raises(errors.DgaHeaderError, craft(_with(h, weights=1), body + b"\0"))
+    # an architecture error and a body error: the architecture first
+    bad_arch = _with(h["arch"], init="xavier")
+    assert_raises(errors.DgaArchitectureError, craft(_with(h, arch=bad_arch), body[:-1]))
+    # a header error and an architecture error: the header first
+    assert_raises(errors.DgaHeaderError, craft(_with(h, arch=bad_arch, sigmas=[]), body))
+    # padding bits and trailing bytes: the body error first
+    assert_raises(errors.DgaBodyError, craft(h, body[:-1] + bytes([body[-1] | 0x80]) + b"\0"))
+    # bad magic and a header length past the end: the magic first
+    assert_raises(errors.DgaBadMagicError, craft(h, body, magic=b"NOTADGA!", hlen=99_999))
+    # a huge header length in a short file: too large before truncated
+    assert_raises(errors.DgaHeaderTooLargeError, craft(h, body, hlen=1 << 30))
+    # a wrong version and wrong flags: the version first
+    assert_raises(errors.DgaUnsupportedVersionError, craft(h, body, version=9, flags=0xFF))
+
+
+def assert_raises(cls, data):
+    with pytest.raises(errors.DgaError) as e:
+        dga.loads(data)
+    assert type(e.value) is cls, (cls.__name__, type(e.value).__name__, str(e.value))
+
+
+def test_decode_time_errors(noise, table, tmp_path):
+    # DgaSeedRangeError: an offset whose window runs past the table
+    limit = len(table) - atari_large().n_params
+    gf = dga.GenomeFile(Genome(0, (limit + 1,), (0.1,)), noise, atari_large(), ENV)
+    back = dga.loads(dga.dumps_genome(gf))
+    with pytest.raises(errors.DgaSeedRangeError, match=f"seed offset {limit + 1:,} is out of range"):
+        decode(back.genome, back.arch, table)
+    # NoiseTableMismatchError: the genome names a table other than the one supplied
+    other = NoiseTable.open(NoiseSpec(length=1000), cache_dir=tmp_path)
+    with pytest.raises(errors.NoiseTableMismatchError, match="use the table the genome names"):
+        open_for(back.noise, noise_file=other.path)

@@ -1,0 +1,178 @@
+"""The .dga reader fails only with DgaError subclasses, whatever the bytes (formats/dga.md, "Reader errors").
+
+Exhaustive over the golden files (a few hundred bytes each): every truncation,
+every single-bit flip as it is (the checksum catches it), and every flip with
+the checksum recomputed, so that the damage reaches the header and body
+parsers. Then hypothesis: random bytes, random edits, and random JSON put
+anywhere into a golden header.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import struct
+import zlib
+from pathlib import Path
+
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from deepga_cli.errors import DgaChecksumError, DgaError, DgaTruncatedError
+from deepga_cli.genome import dga
+from deepga_cli.genome.decode import decode
+from deepga_cli.genome.noise import NoiseSpec, NoiseTable
+
+VECTORS = Path(__file__).resolve().parents[1] / "formats" / "vectors"
+GOLDEN = {p.name: p.read_bytes() for p in sorted(VECTORS.glob("*.dga"))}
+FUZZ = settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+
+
+@pytest.fixture(scope="session")
+def table(tmp_path_factory):
+    return NoiseTable.open(NoiseSpec(length=1 << 23), cache_dir=tmp_path_factory.getbasetemp() / "deepga-cache")
+
+
+def parse(data: bytes):
+    """The parsed file, or None for a DgaError; any other exception fails the test."""
+    try:
+        return dga.loads(data)
+    except DgaError:
+        return None
+
+
+def rechecksum(body: bytes) -> bytes:
+    return body + hashlib.sha256(body).digest()
+
+
+def flip(data: bytes, bit: int) -> bytes:
+    b = bytearray(data)
+    b[bit // 8] ^= 1 << (bit % 8)
+    return bytes(b)
+
+
+def test_golden_files_are_small():
+    assert 5 >= len(GOLDEN) >= 3
+    assert all(len(d) < 1100 for d in GOLDEN.values())
+
+
+@pytest.mark.parametrize("name", sorted(GOLDEN))
+def test_every_truncation_is_truncated_or_checksum(name):
+    data = GOLDEN[name]
+    for n in range(len(data)):
+        with pytest.raises(DgaError) as e:
+            dga.loads(data[:n])
+        assert type(e.value) in (DgaTruncatedError, DgaChecksumError), (n, type(e.value))
+
+
+@pytest.mark.parametrize("name", sorted(GOLDEN))
+def test_every_bit_flip_is_a_dga_error(name):
+    data = GOLDEN[name]
+    for bit in range(len(data) * 8):
+        with pytest.raises(DgaError):
+            dga.loads(flip(data, bit))
+
+
+@pytest.mark.parametrize("name", sorted(GOLDEN))
+def test_every_bit_flip_past_the_checksum_is_a_dga_error_or_a_valid_file(name):
+    content = GOLDEN[name][:-32]
+    parsed = 0
+    for bit in range(len(content) * 8):
+        if parse(rechecksum(flip(content, bit))) is not None:
+            parsed += 1  # e.g. a flipped seed or meta digit: still a valid file
+    assert parsed < len(content) * 8
+
+
+def test_accepted_flips_still_decode_or_fail_cleanly(table):
+    content = GOLDEN["genome-mlp-5mut.dga"][:-32]
+    for bit in range(len(content) * 8):
+        obj = parse(rechecksum(flip(content, bit)))
+        if obj is not None and obj.arch.n_params <= len(table):
+            try:
+                decode(obj.genome, obj.arch, table)
+            except DgaError:
+                pass
+
+
+@FUZZ
+@given(st.binary(max_size=600))
+def test_random_bytes(data):
+    assert parse(data) is None or data[:8] == dga.MAGIC
+
+
+@FUZZ
+@given(st.sampled_from([1, 2]), st.integers(0, 3), st.binary(max_size=400))
+def test_random_bytes_behind_a_valid_preamble_and_checksum(kind, flags, junk):
+    pre = struct.pack("<8sHBBI", dga.MAGIC, 1, kind, flags, len(junk) // 2)
+    parse(rechecksum(pre + junk))
+
+
+edits = st.lists(
+    st.tuples(st.sampled_from(["set", "insert", "delete"]), st.integers(0, 2000), st.integers(0, 255)),
+    min_size=1, max_size=8,
+)
+
+
+@FUZZ
+@given(st.sampled_from(sorted(GOLDEN)), edits, st.booleans())
+def test_random_edits_of_a_golden_file(name, changes, fix_checksum):
+    b = bytearray(GOLDEN[name][:-32] if fix_checksum else GOLDEN[name])
+    for op, pos, value in changes:
+        pos %= len(b) + 1
+        if op == "insert":
+            b.insert(pos, value)
+        elif op == "delete" and pos < len(b):
+            del b[pos]
+        elif pos < len(b):
+            b[pos] = value
+    data = rechecksum(bytes(b)) if fix_checksum else bytes(b)
+    assert parse(data) is None or data == GOLDEN[name] or fix_checksum
+
+
+json_values = st.recursive(
+    st.none() | st.booleans() | st.integers(-(2**70), 2**70) | st.floats(allow_nan=False) | st.text(max_size=12),
+    lambda inner: st.lists(inner, max_size=4) | st.dictionaries(st.text(max_size=8), inner, max_size=4),
+    max_leaves=12,
+)
+
+
+def _paths(obj, prefix=()):
+    yield prefix
+    if isinstance(obj, dict):
+        for k, v in obj.items():
+            yield from _paths(v, prefix + (k,))
+    elif isinstance(obj, list):
+        for i, v in enumerate(obj):
+            yield from _paths(v, prefix + (i,))
+
+
+def _header_and_body(data: bytes):
+    flags, hlen = data[11], struct.unpack_from("<I", data, 12)[0]
+    raw = data[16 : 16 + hlen]
+    return json.loads(zlib.decompress(raw) if flags & 1 else raw), data[16 + hlen : -32]
+
+
+@FUZZ
+@given(st.sampled_from(sorted(GOLDEN)), st.data(), json_values, st.booleans())
+def test_random_json_anywhere_in_a_golden_header(table, name, draw, value, deflate):
+    data = GOLDEN[name]
+    header, body = _header_and_body(data)
+    path = draw.draw(st.sampled_from(list(_paths(header))[1:]))
+    target = header
+    for key in path[:-1]:
+        target = target[key]
+    if draw.draw(st.booleans()) and isinstance(target, dict):
+        target.pop(path[-1])  # a missing key
+    else:
+        target[path[-1]] = value
+    raw = json.dumps(header).encode()
+    raw = zlib.compress(raw) if deflate else raw
+    obj = parse(rechecksum(struct.pack("<8sHBBI", dga.MAGIC, 1, data[10], int(deflate), len(raw)) + raw + body))
+    if isinstance(obj, dga.GenomeFile) and obj.noise == table.identity and obj.arch.n_params <= 100_000:
+        try:
+            theta = decode(obj.genome, obj.arch, table)
+            assert theta.dtype == np.float32
+        except DgaError:
+            pass
