@@ -1,16 +1,23 @@
-"""Game frames per second of `AtariSlots` (ale-py's C++ vector env), random actions, slots refilled at once.
+"""Game frames per second of `AtariSlots` (ale-py's C++ vector env) vs `SnapshotSlots`, random actions, refills.
 
 Every finished episode is replaced at once by a new seeded one, as the
-evaluator does, so the figure includes the per-episode seeded reset (ale-py
-reloads the ROM: ~0.2 s of CPU each). Printed: the overall rate, the rate of
-stepping alone, the reset cost per episode in seconds and in game frames of
-stepping, and the naive baseline (one episode at a time in a one-slot
-instance, `play_episode`) on the same machine in the same run.
+evaluator does, so the figure includes the per-episode reset: `AtariSlots`
+reloads the ROM (ale-py: ~0.2-0.3 s of CPU each), `SnapshotSlots` restores a
+snapshot (Such et al. 2018, Sec. 4.1: the 30 random no-ops). Printed for each,
+side by side: the overall rate, the rate of stepping alone, the reset cost
+per episode in seconds and in game frames of stepping; `AtariSlots` with
+--threads threads and with 1 thread (SnapshotSlots always runs in 1 thread:
+one process per core is how the evaluator uses the cores), then the ratio,
+and the naive baseline (one episode at a time in a one-slot instance,
+`play_episode`) on the same machine in the same run.
 
     python benchmarks/env_speed.py [--game Frostbite] [--slots 64] [--threads 2] [--seconds 20]
 
 Random play ends episodes early (Frostbite ~1,500-2,500 frames), which is
 the worst case for the reset cost; an evolved agent's episodes are longer.
+On a slow or busy machine 64 slots may see no episode end in --seconds:
+``--max-frames 2000`` (about a random Frostbite episode) makes the refills,
+and so the difference between the two classes, show.
 Other jobs on the machine distort the wall-clock figures: the load average is
 printed before and after, and frames per CPU second (all threads) alongside.
 """
@@ -31,13 +38,14 @@ except ImportError:  # run from a checkout without the package installed
 import numpy as np  # noqa: E402
 
 from deepga_cli.envs import env_info, resolve_env  # noqa: E402
+from deepga_cli.envs.ale_slots import SnapshotSlots  # noqa: E402
 from deepga_cli.envs.atari import AtariSlots, play_episode  # noqa: E402
 
 
-def vector_rate(spec, n_slots, threads, seconds, max_frames):
-    """Fill all slots, then run refilled slots for `seconds`; return the timings as a dict."""
+def vector_rate(cls, spec, n_slots, threads, seconds, max_frames):
+    """Fill all slots of a `cls`, then run refilled slots for `seconds`; return the timings as a dict."""
     t0 = time.perf_counter()
-    slots = AtariSlots(spec, n_slots, max_frames=max_frames, num_threads=threads)
+    slots = cls(spec, n_slots, max_frames=max_frames, num_threads=threads)
     build = time.perf_counter() - t0
     rng = np.random.default_rng(0)
     seeds = iter(range(10**9))
@@ -85,20 +93,34 @@ def main() -> None:
     spec = resolve_env(args.game)
     print(f"{spec.id}, {args.slots} slots, {args.threads} threads, {os.cpu_count()} cores;"
           f" load average before: {os.getloadavg()[0]:.2f}")
-    r = vector_rate(spec, args.slots, args.threads, args.seconds, args.max_frames)
-    total = r["step_s"] + r["reset_s"]
-    rate, step_rate = r["frames"] / total, r["frames"] / r["step_s"]
-    per_reset = r["reset_s"] / max(r["episodes"], 1)
-    print(f"  build {r['build']:.1f} s (ale-py loads each slot's ROM, serially);"
-          f" first fill {r['fill']:.1f} s ({r['fill'] / args.slots:.3f} s per slot on {args.threads} threads)")
-    print(f"  then {total:.0f} s of play: {rate:,.0f} game frames/s with refills ({r['frames']:,} frames,"
-          f" {r['episodes']} episodes refilled); {r['frames'] / r['cpu']:,.0f} frames per CPU second")
-    print(f"  stepping alone {step_rate:,.0f} frames/s; refills took {r['reset_s'] / total:.0%} of the time,"
-          f" {per_reset:.3f} s each = {per_reset * step_rate:,.0f} frames of stepping")
+    results = {}
+    for name, cls, threads in (("AtariSlots", AtariSlots, args.threads), ("AtariSlots", AtariSlots, 1),
+                               ("SnapshotSlots", SnapshotSlots, 1)):
+        if (name, threads) in results:
+            continue
+        r = vector_rate(cls, spec, args.slots, threads, args.seconds, args.max_frames)
+        total = r["step_s"] + r["reset_s"]
+        r["rate"], step_rate = r["frames"] / total, r["frames"] / r["step_s"]
+        per_reset = r["reset_s"] / max(r["episodes"], 1)
+        results[name, threads] = r
+        print(f"{name}, {threads} thread(s), load average {os.getloadavg()[0]:.2f}:")
+        print(f"  build {r['build']:.1f} s (each slot's ROM loaded, serially);"
+              f" first fill {r['fill']:.2f} s ({r['fill'] / args.slots:.4f} s per slot)")
+        print(f"  then {total:.0f} s of play: {r['rate']:,.0f} game frames/s with refills ({r['frames']:,} frames,"
+              f" {r['episodes']} episodes refilled); {r['frames'] / r['cpu']:,.0f} frames per CPU second")
+        print(f"  stepping alone {step_rate:,.0f} frames/s; refills took {r['reset_s'] / total:.1%} of the time,"
+              f" {per_reset * 1e3:.2f} ms each = {per_reset * step_rate:,.1f} frames of stepping")
+    snap = results["SnapshotSlots", 1]
+    print("side by side, game frames/s with refills (per CPU second):")
+    for (name, threads), r in results.items():
+        print(f"  {name:13s} {threads} thread(s): {r['rate']:9,.0f} ({r['frames'] / r['cpu']:,.0f}/CPU s);"
+              f" SnapshotSlots / this = {snap['rate'] / r['rate']:.2f}x"
+              f" ({(snap['frames'] / snap['cpu']) / (r['frames'] / r['cpu']):.2f}x per CPU second)")
+    rate = snap["rate"]
     if args.naive_episodes:
         n_frames, n_s = naive_rate(spec, args.naive_episodes, args.max_frames)
         print(f"  naive one-at-a-time play_episode: {n_frames / n_s:,.0f} frames/s"
-              f" ({args.naive_episodes} episodes); AtariSlots / naive = {rate / (n_frames / n_s):.2f}x")
+              f" ({args.naive_episodes} episodes); SnapshotSlots / naive = {rate / (n_frames / n_s):.2f}x")
     print(f"load average after: {os.getloadavg()[0]:.2f}")
 
 

@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 
 from deepga_cli.envs import env_info, make_slots, resolve_env
+from deepga_cli.envs.ale_slots import SnapshotSlots, available
 from deepga_cli.envs.atari import AtariSlots, play_episode
 from deepga_cli.errors import EnvError
 
@@ -202,7 +203,7 @@ def test_bad_inputs_raise_instead_of_hanging(pong4):
 
 def test_make_slots_dispatches_and_close_is_final():
     slots = make_slots(PONG, 1, 400)
-    assert isinstance(slots, AtariSlots) and slots.n_actions == 6 and slots.max_frames == 400
+    assert isinstance(slots, SnapshotSlots if available() else AtariSlots) and slots.n_actions == 6 and slots.max_frames == 400
     assert slots.obs_shape == (84, 84, 4) and slots.obs_dtype == np.uint8
     slots.close()
     slots.close()

@@ -4,7 +4,8 @@
 (`ale_py.vector_env.AtariVectorEnv`, ale-py 0.12.1) so that an evaluator can
 refill a slot with the next episode the moment one ends. `play_episode` plays
 one episode alone through a one-slot instance: the reference the tests
-compare against, and the naive baseline.
+compare against, and the naive baseline: `make_slots` gives the evaluator the
+faster, bit-identical `SnapshotSlots` instead (see "Reset" below).
 
 Profile "deepga-v1", what one agent step is:
   - the action (an index into the game's MINIMAL action set) is repeated for
@@ -29,10 +30,15 @@ what the slot played before. Verified (tests/test_envs_atari.py): masked-out
 slots are left untouched, and an episode replays bit for bit in any slot at
 any time. Seeds are uint32; ale-py takes a non-negative int32 (a negative one
 silently means "do not reseed"), so the seed handed over is ``seed % 2**31``.
-The reload costs ~0.2 s of CPU per episode (ale-py rebuilds its phosphor
+The reload costs ~0.2-0.3 s of CPU per episode (ale-py rebuilds its phosphor
 palette in loadROM), about 1,000 game frames of emulation; an unseeded reset
 is cheaper but draws its no-ops from the slot's own history, which would
-break the invariant, so every episode is seeded. The paper's code played 1 to
+break the invariant, so every episode is seeded here. That is why
+`make_slots` does not build this class for "deepga-v1": it builds
+`SnapshotSlots` (ale_slots.py), which restores a snapshot taken once per
+no-op count instead (~0.5 ms a reset) and gives the same bytes step by
+step (tests/test_envs_snapshot.py). `AtariSlots` stays as the reference the
+tests compare against and behind `play_episode`. The paper's code played 1 to
 30 no-ops and then FIRE for two agent steps; ale-py offers 0 to 29 and a
 one-frame FIRE, and this profile takes the no-ops without the FIRE.
 
@@ -310,8 +316,18 @@ def _nhwc(obs: np.ndarray) -> np.ndarray:
     return obs.transpose(0, 2, 3, 1)  # ale-py returns a fresh array per call, so the view stays valid
 
 
-def make_slots(spec: EnvSpec, n_slots: int, max_frames: int = DEFAULT_MAX_FRAMES, num_threads: int = 1) -> AtariSlots:
-    """The family hook `deepga_cli.envs.make_slots` calls for Atari specs."""
+def make_slots(spec: EnvSpec, n_slots: int, max_frames: int = DEFAULT_MAX_FRAMES, num_threads: int = 1):
+    """The family hook `deepga_cli.envs.make_slots` calls for Atari specs.
+
+    "deepga-v1" gets `SnapshotSlots` (deepga_cli/envs/ale_slots.py): the same
+    bytes as `AtariSlots` (tests/test_envs_snapshot.py), without the ROM reload
+    per episode. Without OpenCV (it resizes the frames there) it falls back to
+    `AtariSlots`: slower, same trajectories.
+    """
+    from deepga_cli.envs import ale_slots  # imports this module: imported here, not at the top
+
+    if spec.profile == "deepga-v1" and ale_slots.available():
+        return ale_slots.SnapshotSlots(spec, n_slots, max_frames, num_threads)
     return AtariSlots(spec, n_slots, max_frames, num_threads)
 
 
