@@ -128,6 +128,8 @@ def test_atari_large_decoders_agree_and_match_the_spec(table):
     g = Genome(4_000_000, (0, len(table) - arch.n_params, 1_234_567), (0.002, 0.005, 0.002))
     ref = decode(g, arch, table)
     assert same(decode_naive(g, arch, table), ref)
+    for threads in (1, 3, 5):  # 62 blocks: uneven spans per thread
+        assert same(decode(g, arch, table, threads=threads), ref), threads
     assert same(decode_torch(g, arch, table), ref)
     assert same(spec_decode(arch.to_json(), [g.init, *g.offsets], list(g.sigmas), table.data), ref)
 
@@ -194,6 +196,20 @@ def test_mutate_is_one_step_of_decode(table):
     assert same(child, decode(g, MID, table))
     out = np.empty_like(parent)
     assert mutate(parent, g.offsets[-1], g.sigmas[-1], table, out=out) is out and same(out, child)
+
+
+def test_mutate_of_a_large_net_in_every_way(table):
+    # 4M floats: many mutate blocks and a partial last one; into a fresh array, into `out`, in place.
+    arch = atari_large(n_outputs=18)
+    g = Genome(7, (3_000_000, 1_000), (0.005, -0.002))
+    parent = decode(g.parent, arch, table)
+    expected = decode(g, arch, table)
+    assert same(mutate(parent, 1_000, -0.002, table), expected)
+    out = np.empty_like(parent)
+    assert same(mutate(parent, 1_000, -0.002, table, out=out), expected)
+    inplace = parent.copy()
+    assert mutate(inplace, 1_000, -0.002, table, out=inplace) is inplace and same(inplace, expected)
+    assert same(parent, decode(g.parent, arch, table))  # the parent is untouched
 
 
 def test_parent_cache_offspring_equals_full_decode(table):

@@ -26,7 +26,14 @@ from deepga_cli.genome.arch import Architecture
 from deepga_cli.genome.genome import Genome
 from deepga_cli.genome.noise import NoiseTable
 
-BLOCK = 1 << 15  # floats per block: 128 KiB, so a block, its product and its noise stay in L2
+# Floats per block of `decode`: 256 KiB, so a block of theta and its product (512 KiB) stay in a
+# core's L2 while every mutation is applied; at or near the best of 64 KiB-1 MiB on the 2-core
+# dev VM (2 MiB L2 per core, ~1.4 us per numpy call), where 128 KiB was up to 15% slower.
+BLOCK = 1 << 16
+# Floats per block of `mutate`: 1 MiB. The product is written straight into `out` and the parent
+# added in place, so the add works on lines already in cache; measured 1.1x a plain `np.add`
+# against 1.5x for 128 KiB blocks through a scratch buffer (benchmarks/decode.py).
+MUTATE_BLOCK = 1 << 18
 
 
 def check_offsets(genome: Genome, n_params: int, table: NoiseTable) -> None:
@@ -100,7 +107,7 @@ def _threads(threads: int | None) -> int:
 
 
 def decode(genome: Genome, arch: Architecture, table: NoiseTable, threads: int | None = None) -> np.ndarray:
-    """Decode `genome`: the same bytes as `decode_naive`, at memory-bandwidth speed.
+    """Decode `genome`: the same bytes as `decode_naive`, streaming each noise window once.
 
     Args:
         genome: init offset and mutations.
@@ -131,14 +138,21 @@ def mutate(parent: np.ndarray, offset: int, sigma: float, table: NoiseTable, out
     """``parent + float32(sigma * table[offset:offset+N])`` in one pass, into `out` if given."""
     n = parent.shape[0]
     out = np.empty_like(parent) if out is None else out
-    tmp = np.empty(BLOCK, dtype=np.float32)
     s = np.float32(sigma)
     eps = table.data[offset : offset + n]
-    for b0 in range(0, n, BLOCK):
-        b1 = min(b0 + BLOCK, n)
-        t = tmp[: b1 - b0]
-        np.multiply(eps[b0:b1], s, out=t)
-        np.add(parent[b0:b1], t, out=out[b0:b1])
+    if np.may_share_memory(out, parent):  # in place: the product needs a scratch buffer
+        tmp = np.empty(min(n, MUTATE_BLOCK), dtype=np.float32)
+        for b0 in range(0, n, MUTATE_BLOCK):
+            b1 = min(b0 + MUTATE_BLOCK, n)
+            t = tmp[: b1 - b0]
+            np.multiply(eps[b0:b1], s, out=t)
+            np.add(parent[b0:b1], t, out=out[b0:b1])
+        return out
+    for b0 in range(0, n, MUTATE_BLOCK):
+        b1 = min(b0 + MUTATE_BLOCK, n)
+        o = out[b0:b1]
+        np.multiply(eps[b0:b1], s, out=o)  # the product, rounded to float32 ...
+        np.add(o, parent[b0:b1], out=o)  # ... then the add (same bytes as parent + product)
     return out
 
 
