@@ -249,3 +249,25 @@ def test_eval_is_deterministic_across_workers(straight, noise_cache):
 def test_envs_lists_the_paper_games():
     r = CliRunner().invoke(cli, ["envs"])
     assert r.exit_code == 0 and "Frostbite" in r.output and "Zaxxon" in r.output
+
+
+def test_live_display_renders_progress(straight, noise_cache):
+    """On a terminal the run shows a progress bar with frames against the budget; elsewhere plain lines."""
+    import io
+
+    from rich.console import Console
+
+    from deepga_cli.cli.render import TrainDisplay
+
+    folder, records = straight
+    run = run_mod.resume(folder, generations=4, cache_dir=noise_cache)
+    for terminal, expect in ((True, "frames"), (False, "gen     4")):
+        buf = io.StringIO()
+        con = Console(file=buf, force_terminal=terminal, width=160)
+        with TrainDisplay(con, run) as display:
+            for r in records:
+                display.update(r)
+        display.summary()
+        text = buf.getvalue()
+        assert expect in text and "best elite" in text
+        assert ("\\x1b[" in repr(text)) == terminal  # colours and cursor moves only on a terminal
