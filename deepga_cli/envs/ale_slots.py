@@ -42,7 +42,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from deepga_cli.envs.atari import (
-    ALE_SEED_MODULUS, DEFAULT_MAX_FRAMES, _ale, _check_int, _profile, _rom_path,
+    ALE_SEED_MODULUS, DEFAULT_MAX_FRAMES, _ale, _check_int, _profile, _rom_path, check_reset_args,
 )
 from deepga_cli.errors import DependencyMissingError, EnvError
 
@@ -227,18 +227,9 @@ class SnapshotSlots:
             observation, in the order of `slots`.
         """
         self._check_open()
-        slots = np.asarray(slots).reshape(-1)
-        seeds = np.asarray(seeds).reshape(-1)
+        slots, seeds = check_reset_args(slots, seeds, self.n_slots)
         if slots.size == 0:
             return np.zeros((0,) + self.obs_shape, dtype=np.uint8)
-        if slots.shape != seeds.shape:
-            raise EnvError(f"reset_slots needs one seed per slot, got {slots.size} slots and {seeds.size} seeds")
-        if slots.dtype.kind not in "iu" or slots.min() < 0 or slots.max() >= self.n_slots:
-            raise EnvError(f"slot indices must be integers in [0, {self.n_slots - 1}], got {slots.tolist()}")
-        if np.unique(slots).size != slots.size:
-            raise EnvError(f"slot indices must be distinct, got {slots.tolist()}")
-        if seeds.dtype.kind not in "iu" or seeds.min() < 0 or int(seeds.max()) >= 2**32:
-            raise EnvError(f"episode seeds must be integers in [0, 2**32), got {seeds.tolist()}")
         for slot, seed in zip(slots.tolist(), seeds.tolist()):
             state, screen, noops = self._snap[noop_count(seed, self.profile.noop_max)]
             self._ales[slot].restoreState(state)

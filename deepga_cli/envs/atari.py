@@ -160,6 +160,23 @@ def _check_int(what: str, value, low: int, high: int) -> int:
     return int(value)
 
 
+def check_reset_args(slots, seeds, n_slots: int, seed_limit: int = 2**32) -> tuple[np.ndarray, np.ndarray]:  # limit: a power of 2
+    """`reset_slots` arguments as flat arrays, or an EnvError naming the rule broken."""
+    slots = np.asarray(slots).reshape(-1)
+    seeds = np.asarray(seeds).reshape(-1)
+    if slots.size == 0:
+        return slots, seeds
+    if slots.shape != seeds.shape:
+        raise EnvError(f"reset_slots needs one seed per slot, got {slots.size} slots and {seeds.size} seeds")
+    if slots.dtype.kind not in "iu" or slots.min() < 0 or slots.max() >= n_slots:
+        raise EnvError(f"slot indices must be integers in [0, {n_slots - 1}], got {slots.tolist()}")
+    if np.unique(slots).size != slots.size:
+        raise EnvError(f"slot indices must be distinct, got {slots.tolist()}")
+    if seeds.dtype.kind not in "iu" or seeds.min() < 0 or int(seeds.max()) >= seed_limit:
+        raise EnvError(f"episode seeds must be integers in [0, 2**{seed_limit.bit_length() - 1}), got {seeds.tolist()}")
+    return slots, seeds
+
+
 class AtariSlots:
     """`n_slots` Atari episodes stepped together; any slot can start a new episode at any time.
 
@@ -240,18 +257,9 @@ class AtariSlots:
             observation, in the order of `slots`.
         """
         env = self._vec()
-        slots = np.asarray(slots).reshape(-1)
-        seeds = np.asarray(seeds).reshape(-1)
+        slots, seeds = check_reset_args(slots, seeds, self.n_slots)
         if slots.size == 0:
             return np.zeros((0,) + self.obs_shape, dtype=np.uint8)
-        if slots.shape != seeds.shape:
-            raise EnvError(f"reset_slots needs one seed per slot, got {slots.size} slots and {seeds.size} seeds")
-        if slots.dtype.kind not in "iu" or slots.min() < 0 or slots.max() >= self.n_slots:
-            raise EnvError(f"slot indices must be integers in [0, {self.n_slots - 1}], got {slots.tolist()}")
-        if np.unique(slots).size != slots.size:
-            raise EnvError(f"slot indices must be distinct, got {slots.tolist()}")
-        if seeds.dtype.kind not in "iu" or seeds.min() < 0 or int(seeds.max()) >= 2**32:
-            raise EnvError(f"episode seeds must be integers in [0, 2**32), got {seeds.tolist()}")
         order = np.argsort(slots)  # ale-py pairs seeds with the masked slots in ascending slot order
         mask = np.zeros(self.n_slots, dtype=bool)
         mask[slots] = True

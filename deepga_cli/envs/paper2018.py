@@ -43,7 +43,8 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from deepga_cli.errors import DependencyMissingError, EnvError
+from deepga_cli.envs.atari import _ale, _rom_path, check_reset_args
+from deepga_cli.errors import EnvError
 
 if TYPE_CHECKING:
     from deepga_cli.envs.registry import EnvInfo, EnvSpec
@@ -66,31 +67,9 @@ class ResetRecord:
     frames: int  # every emulator frame of the reset: noops + 4 per FIRE step (fewer at game over)
 
 
-def _ale_py():
-    try:
-        import ale_py
-    except ImportError as e:
-        raise DependencyMissingError(
-            f"profile {PROFILE!r} needs ale-py (import failed: {e}); install it with `pip install 'ale-py>=0.12,<0.13'`"
-        ) from None
-    return ale_py
-
-
-def _rom_path(game: str, env_id: str) -> str:
-    import warnings
-
-    ale_py = _ale_py()
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")  # ale-py warns before returning None for an unknown ROM
-        path = ale_py.roms.get_rom_path(game)
-    if path is None:
-        raise EnvError(f"env {env_id!r}: ale-py {ale_py.__version__} ships no ROM {game!r}; see `deepga envs --all`")
-    return str(path)
-
-
 def new_ale(game: str, env_id: str | None = None):
     """An ALEInterface set up as the paper's code did: no sticky actions, seed 0, ROM loaded."""
-    ale_py = _ale_py()
+    ale_py = _ale()
     ale_py.ALEInterface.setLoggerMode(ale_py.LoggerMode.Error)
     ale = ale_py.ALEInterface()
     ale.setFloat("repeat_action_probability", 0.0)
@@ -278,18 +257,9 @@ class PaperSlots:
     def reset_slots(self, slots, seeds) -> np.ndarray:
         """Start a new episode in each of `slots` with the matching seed in [0, 2**63); returns their obs."""
         live = self._live()
-        slots = np.asarray(slots).reshape(-1)
-        seeds = np.asarray(seeds).reshape(-1)
+        slots, seeds = check_reset_args(slots, seeds, self.n_slots, seed_limit=2**63)
         if slots.size == 0:
             return np.zeros((0,) + self.obs_shape, dtype=np.float32)
-        if slots.shape != seeds.shape:
-            raise EnvError(f"reset_slots needs one seed per slot, got {slots.size} slots and {seeds.size} seeds")
-        if slots.dtype.kind not in "iu" or slots.min() < 0 or slots.max() >= self.n_slots:
-            raise EnvError(f"slot indices must be integers in [0, {self.n_slots - 1}], got {slots.tolist()}")
-        if np.unique(slots).size != slots.size:
-            raise EnvError(f"slot indices must be distinct, got {slots.tolist()}")
-        if seeds.dtype.kind not in "iu" or seeds.min() < 0:
-            raise EnvError(f"episode seeds must be non-negative integers, got {seeds.tolist()}")
         return np.stack([live[int(s)].reset(int(seed)) for s, seed in zip(slots, seeds)])
 
     def step(self, actions) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
