@@ -56,10 +56,15 @@ class EpisodeRunner:
         """Keep exactly these genomes decoded (the current generation's parents)."""
         self.cache.keep_only(parents)
 
-    def _load(self, slot: int, genome: Genome) -> None:
-        self.cache.get(genome, out=self.weights[slot])
+    def _load(self, row: int, genome: Genome) -> None:
+        self.cache.get(genome, out=self.weights[row])
         if self.device != "cpu":
-            self._weights_t[slot].copy_(torch.from_numpy(self.weights[slot]))
+            self._weights_t[row].copy_(torch.from_numpy(self.weights[row]))
+
+    def _move_row(self, src: int, dst: int) -> None:
+        self.weights[dst] = self.weights[src]
+        if self.device != "cpu":
+            self._weights_t[dst].copy_(self._weights_t[src])
 
     def _input(self, obs) -> torch.Tensor:
         x = obs_to_input(obs, self.device)
@@ -73,13 +78,22 @@ class EpisodeRunner:
 
         `more` is called whenever slots are free and the local queue is empty;
         it returns a list of further episodes, or an empty list when there are none.
+
+        Weight rows are kept compact: the episodes in play own rows ``[0, k)``
+        (``slot_of[r]`` is row r's env slot), so each step's forward covers
+        only live episodes; a finished episode's row is refilled by the last
+        row (one copy per episode, not per step).
         """
         pending = deque(episodes)
-        free = list(range(self.n_slots - 1, -1, -1))
-        key_of: dict[int, tuple] = {}
-        ret = np.zeros(self.n_slots, dtype=np.float64)
+        free = list(range(self.n_slots - 1, -1, -1))  # env slots without an episode
+        slot_of: list[int] = []  # row -> env slot
+        key_of: list[tuple] = []  # row -> result key
+        ret = np.zeros(self.n_slots, dtype=np.float64)  # by env slot
         frames = np.zeros(self.n_slots, dtype=np.int64)
         obs = np.zeros((self.n_slots,) + tuple(self.slots.obs_shape), dtype=self.slots.obs_dtype)
+        actions = np.zeros(self.n_slots, dtype=np.int64 if self.arch.output == "argmax" else np.float32)
+        if self.arch.output != "argmax":
+            actions = np.zeros((self.n_slots, self.arch.n_outputs), dtype=np.float32)
         exhausted = more is None
         while True:
             if free and not pending and not exhausted:
@@ -90,27 +104,38 @@ class EpisodeRunner:
             while free and pending:
                 ep = pending.popleft()
                 slot = free.pop()
-                self._load(slot, ep.genome)
-                key_of[slot] = ep.key
+                self._load(len(slot_of), ep.genome)
+                slot_of.append(slot)
+                key_of.append(ep.key)
                 ret[slot] = 0.0
                 frames[slot] = 0
                 new.append((slot, ep.seed))
             if new:
                 idx = np.array([s for s, _ in new], dtype=np.int64)
                 obs[idx] = self.slots.reset_slots(idx, np.array([s for _, s in new], dtype=np.int64))
-            if not key_of:
+            k = len(slot_of)
+            if not k:
                 if pending or not exhausted:
                     continue
                 return
+            live = np.asarray(slot_of, dtype=np.int64)
             with torch.inference_mode():
-                actions = self.policy.act(self._weights_t, self._input(obs))[:, 0].cpu().numpy()
+                out = self.policy.act(self._weights_t[:k], self._input(obs[live]))[:, 0]
+            actions[live] = out.cpu().numpy()
             obs, rewards, done, used = self.slots.step(actions)
-            for slot in list(key_of):
-                ret[slot] += rewards[slot]
-                frames[slot] += used[slot]
+            ret[live] += rewards[live]
+            frames[live] += used[live]
+            for row in range(k - 1, -1, -1):  # backwards, so moving the last row never skips one
+                slot = slot_of[row]
                 if done[slot]:
-                    yield key_of.pop(slot), float(ret[slot]), int(frames[slot])
+                    yield key_of[row], float(ret[slot]), int(frames[slot])
                     free.append(slot)
+                    last = len(slot_of) - 1
+                    if row != last:
+                        self._move_row(last, row)
+                        slot_of[row], key_of[row] = slot_of[last], key_of[last]
+                    slot_of.pop()
+                    key_of.pop()
 
     def close(self) -> None:
         self.slots.close()
