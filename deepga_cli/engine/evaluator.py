@@ -88,7 +88,6 @@ class InlineEvaluator:
     def __init__(self, setup: WorkerSetup, table: NoiseTable | None = None):
         torch.set_num_threads(1)  # one thread per worker: results never depend on thread count
         self.runner = setup.runner(table)
-        self.bytes_sent = 0
 
     def evaluate(self, tasks: list[Task], parents: list[Genome]) -> list[Outcome]:
         self.runner.set_parents(parents)
@@ -147,7 +146,6 @@ class ProcessEvaluator:
         ]
         for p in self.procs:
             p.start()
-        self.bytes_sent = 0
         ready = 0
         while ready < n_workers:
             msg = self._get()
@@ -171,18 +169,13 @@ class ProcessEvaluator:
             return msg
 
     def evaluate(self, tasks: list[Task], parents: list[Genome]) -> list[Outcome]:
-        import pickle  # only to count the bytes the queues carry (the wire), never to read files
-
         index = {g: i for i, g in enumerate(parents)}
         wire_parents = [encode(g, {}) for g in parents]
         for c in self.ctrls:
             c.put(wire_parents)
         items = [(k, encode(g, index), s) for k, g, s in _episodes(tasks)]
-        self.bytes_sent += len(pickle.dumps(wire_parents)) * self.n
         for i in range(0, len(items), self.chunk):
-            chunk = items[i : i + self.chunk]
-            self.bytes_sent += len(pickle.dumps(chunk))
-            self.tasks_q.put(chunk)
+            self.tasks_q.put(items[i : i + self.chunk])
         for _ in range(self.n):
             self.tasks_q.put(None)
         results, done = {}, 0
