@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 from deepga_cli.errors import ConfigError
 from deepga_cli.genome.noise import PAPER_LENGTH, PAPER_SEED
@@ -76,7 +76,6 @@ class RunOptions:
     workers: int = 0  # evaluation processes; 0 = one per CPU
     slots: int = 16  # episodes played at once per worker (vector env slots)
     device: str = "cpu"  # where forward passes run ("cpu" or "cuda")
-    extra: dict = field(default_factory=dict)
 
 
 def _check(ok: bool, message: str) -> None:
