@@ -63,6 +63,14 @@ def run_id(config: TrainConfig) -> str:
 
 
 def _setup(folder: Path, config: TrainConfig, options: RunOptions, cache_dir, progress) -> Run:
+    if options.device != "cpu":
+        import torch
+
+        if not torch.cuda.is_available():
+            from deepga_cli.errors import ConfigError
+
+            raise ConfigError(f"--device {options.device} needs a CUDA GPU and a CUDA build of torch, but torch "
+                              f"{torch.__version__} sees none; use --device cpu")
     spec = resolve_env(config.env, profile=config.profile)
     info = env_info(spec)
     arch = build_architecture(config.arch, info.obs_shape, info.n_outputs, init=config.init)
