@@ -42,7 +42,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from deepga_cli.envs.atari import (
-    ALE_SEED_MODULUS, DEFAULT_MAX_FRAMES, _ale, _check_int, _profile, _rom_path, check_reset_args,
+    ALE_SEED_MODULUS, DEFAULT_MAX_FRAMES, _ale, _check_int, _profile, _rom_path, check_actions, check_reset_args,
 )
 from deepga_cli.errors import DependencyMissingError, EnvError
 
@@ -258,16 +258,7 @@ class SnapshotSlots:
             no-ops. Idle slots: 0, False, 0.
         """
         self._check_open()
-        actions = np.asarray(actions)
-        if actions.shape != (self.n_slots,) or actions.dtype.kind not in "iu":
-            raise EnvError(
-                f"step needs an integer action per slot, shape ({self.n_slots},);"
-                f" got dtype {actions.dtype} shape {actions.shape}"
-            )
-        if actions.min() < 0 or actions.max() >= self.n_actions:
-            raise EnvError(
-                f"actions of {self.spec.id!r} must be in [0, {self.n_actions - 1}], got {actions.tolist()}"
-            )
+        actions = check_actions(actions, self.n_slots, self.n_actions, self.spec.id)
         rewards = np.zeros(self.n_slots, dtype=np.float64)
         done = np.zeros(self.n_slots, dtype=bool)
         frames = np.zeros(self.n_slots, dtype=np.int64)

@@ -177,6 +177,18 @@ def check_reset_args(slots, seeds, n_slots: int, seed_limit: int = 2**32) -> tup
     return slots, seeds
 
 
+def check_actions(actions, n_slots: int, n_actions: int, env_id: str) -> np.ndarray:
+    """`step`'s actions as an array, or an EnvError (ale-py deadlocks on an out-of-range action)."""
+    actions = np.asarray(actions)
+    if actions.shape != (n_slots,) or actions.dtype.kind not in "iu":
+        raise EnvError(
+            f"step needs an integer action per slot, shape ({n_slots},); got dtype {actions.dtype} shape {actions.shape}"
+        )
+    if actions.min() < 0 or actions.max() >= n_actions:
+        raise EnvError(f"actions of {env_id!r} must be in [0, {n_actions - 1}], got {actions.tolist()}")
+    return actions
+
+
 class AtariSlots:
     """`n_slots` Atari episodes stepped together; any slot can start a new episode at any time.
 
@@ -286,16 +298,7 @@ class AtariSlots:
             of an episode includes its reset no-ops). Idle slots: 0, False, 0.
         """
         env = self._vec()
-        actions = np.asarray(actions)
-        if actions.shape != (self.n_slots,) or actions.dtype.kind not in "iu":
-            raise EnvError(
-                f"step needs an integer action per slot, shape ({self.n_slots},);"
-                f" got dtype {actions.dtype} shape {actions.shape}"
-            )
-        if actions.min() < 0 or actions.max() >= self.n_actions:  # ale-py deadlocks on a bad action
-            raise EnvError(
-                f"actions of {self.spec.id!r} must be in [0, {self.n_actions - 1}], got {actions.tolist()}"
-            )
+        actions = check_actions(actions, self.n_slots, self.n_actions, self.spec.id)
         obs, rewards, terminated, truncated, info = env.step(actions.astype(np.int64, copy=False))
         active = self._active
         counter = info["episode_frame_number"].astype(np.int64)

@@ -43,7 +43,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from deepga_cli.envs.atari import _ale, _rom_path, check_reset_args
+from deepga_cli.envs.atari import _ale, _rom_path, check_actions, check_reset_args
 from deepga_cli.errors import EnvError
 
 if TYPE_CHECKING:
@@ -265,14 +265,7 @@ class PaperSlots:
     def step(self, actions) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """One agent step in every slot: ``(obs float32, rewards float64, done bool, frames int64)``."""
         live = self._live()
-        actions = np.asarray(actions)
-        if actions.shape != (self.n_slots,) or actions.dtype.kind not in "iu":
-            raise EnvError(
-                f"step needs an integer action per slot, shape ({self.n_slots},);"
-                f" got dtype {actions.dtype} shape {actions.shape}"
-            )
-        if actions.min() < 0 or actions.max() >= self.n_actions:
-            raise EnvError(f"actions of {self.spec.id!r} must be in [0, {self.n_actions - 1}], got {actions.tolist()}")
+        actions = check_actions(actions, self.n_slots, self.n_actions, self.spec.id)
         rewards = np.zeros(self.n_slots, np.float64)
         done = np.zeros(self.n_slots, bool)
         frames = np.zeros(self.n_slots, np.int64)
