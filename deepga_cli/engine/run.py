@@ -27,7 +27,7 @@ from deepga_cli.engine.config import RunOptions, TrainConfig
 from deepga_cli.engine.evaluator import WorkerSetup, make_evaluator
 from deepga_cli.engine.strategies import STRATEGIES, Strategy
 from deepga_cli.envs import env_info, resolve_env
-from deepga_cli.errors import CheckpointWriteError, RunFolderError
+from deepga_cli.errors import CheckpointWriteError, ConfigError, RunFolderError
 from deepga_cli.genome import dga
 from deepga_cli.genome.atomic import fsync_dir, write_atomic
 from deepga_cli.genome.noise import GENERATOR, NoiseSpec, NoiseTable
@@ -67,8 +67,6 @@ def _setup(folder: Path, config: TrainConfig, options: RunOptions, cache_dir, pr
         import torch
 
         if not torch.cuda.is_available():
-            from deepga_cli.errors import ConfigError
-
             raise ConfigError(f"--device {options.device} needs a CUDA GPU and a CUDA build of torch, but torch "
                               f"{torch.__version__} sees none; use --device cpu")
     spec = resolve_env(config.env, profile=config.profile)
@@ -76,8 +74,6 @@ def _setup(folder: Path, config: TrainConfig, options: RunOptions, cache_dir, pr
     arch = build_architecture(config.arch, info.obs_shape, info.n_outputs, init=config.init)
     table = NoiseTable.open(NoiseSpec(GENERATOR, config.noise_seed, config.noise_length), cache_dir, progress=progress)
     if len(table) < arch.n_params:
-        from deepga_cli.errors import ConfigError
-
         raise ConfigError(
             f"--noise-length {len(table):,} is shorter than the network ({arch.n_params:,} parameters);"
             f" use --noise-length >= {arch.n_params:,}"

@@ -91,8 +91,9 @@ class EpisodeRunner:
         ret = np.zeros(self.n_slots, dtype=np.float64)  # by env slot
         frames = np.zeros(self.n_slots, dtype=np.int64)
         obs = np.zeros((self.n_slots,) + tuple(self.slots.obs_shape), dtype=self.slots.obs_dtype)
-        actions = np.zeros(self.n_slots, dtype=np.int64 if self.arch.output == "argmax" else np.float32)
-        if self.arch.output != "argmax":
+        if self.arch.output == "argmax":
+            actions = np.zeros(self.n_slots, dtype=np.int64)
+        else:
             actions = np.zeros((self.n_slots, self.arch.n_outputs), dtype=np.float32)
         exhausted = more is None
         while True:

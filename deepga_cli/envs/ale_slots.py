@@ -42,7 +42,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from deepga_cli.envs.atari import (
-    ALE_SEED_MODULUS, DEFAULT_MAX_FRAMES, _ale, _check_int, _profile, _rom_path, check_actions, check_reset_args,
+    ALE_SEED_MODULUS, DEFAULT_MAX_FRAMES, _ale, _check_int, _profile, UintSlots, _rom_path, check_actions, check_reset_args,
 )
 from deepga_cli.errors import DependencyMissingError, EnvError
 
@@ -138,7 +138,7 @@ def _new_interface(ale_py, rom: str):
     return ale
 
 
-class SnapshotSlots:
+class SnapshotSlots(UintSlots):
     """`n_slots` Atari episodes stepped together, reset by snapshot: `AtariSlots`'s API and trajectories.
 
     Args:
@@ -185,21 +185,6 @@ class SnapshotSlots:
         self._active = np.zeros(self.n_slots, dtype=bool)  # slot has an episode in progress
         self.noop_frames = np.zeros(self.n_slots, dtype=np.int64)  # no-op frames of each slot's latest reset
         self._closed = False
-
-    @property
-    def obs_shape(self) -> tuple[int, int, int]:
-        """Shape of one slot's observation: (84, 84, 4), channel 3 the newest frame."""
-        return (self.profile.obs_size, self.profile.obs_size, self.profile.stack_frames)
-
-    @property
-    def obs_dtype(self):
-        """numpy dtype of observations (uint8; the policy scales to [0, 1])."""
-        return np.dtype(np.uint8)
-
-    @property
-    def active(self) -> np.ndarray:
-        """Boolean mask of the slots with an episode in progress (a copy)."""
-        return self._active.copy()
 
     def _check_open(self) -> None:
         if self._closed:

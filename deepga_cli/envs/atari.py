@@ -189,7 +189,29 @@ def check_actions(actions, n_slots: int, n_actions: int, env_id: str) -> np.ndar
     return actions
 
 
-class AtariSlots:
+class UintSlots:
+    """What every deepga-v1 slot kind shares: its observation layout and live-slot mask."""
+
+    profile: AtariProfile
+    _active: np.ndarray
+
+    @property
+    def obs_shape(self) -> tuple[int, int, int]:
+        """Shape of one slot's observation: (84, 84, 4), channel 3 the newest frame."""
+        return (self.profile.obs_size, self.profile.obs_size, self.profile.stack_frames)
+
+    @property
+    def obs_dtype(self):
+        """numpy dtype of observations (uint8; the policy scales to [0, 1])."""
+        return np.dtype(np.uint8)
+
+    @property
+    def active(self) -> np.ndarray:
+        """Boolean mask of the slots with an episode in progress (a copy)."""
+        return self._active.copy()
+
+
+class AtariSlots(UintSlots):
     """`n_slots` Atari episodes stepped together; any slot can start a new episode at any time.
 
     Args:
@@ -234,21 +256,6 @@ class AtariSlots:
         self._active = np.zeros(self.n_slots, dtype=bool)  # slot has an episode in progress
         self._reported = np.zeros(self.n_slots, dtype=np.int64)  # ALE episode frame counter at last report
         self.noop_frames = np.zeros(self.n_slots, dtype=np.int64)  # no-op frames of each slot's latest reset
-
-    @property
-    def obs_shape(self) -> tuple[int, int, int]:
-        """Shape of one slot's observation: (84, 84, 4), channel 3 the newest frame."""
-        return (self.profile.obs_size, self.profile.obs_size, self.profile.stack_frames)
-
-    @property
-    def obs_dtype(self):
-        """numpy dtype of observations (uint8; the policy scales to [0, 1])."""
-        return np.dtype(np.uint8)
-
-    @property
-    def active(self) -> np.ndarray:
-        """Boolean mask of the slots with an episode in progress (a copy)."""
-        return self._active.copy()
 
     def _vec(self):
         """The live vector env, or an EnvError once closed."""
