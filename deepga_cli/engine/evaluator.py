@@ -58,10 +58,12 @@ def _episodes(tasks: list[Task]):
 
 
 def _assemble(tasks: list[Task], results: dict) -> list[Outcome]:
+    """Outcomes in task order from ``{(task, episode): (return, frames, behavior)}``."""
     out = []
     for t, task in enumerate(tasks):
         eps = [results[(t, e)] for e in range(len(task.seeds))]
-        out.append(Outcome(tuple(r for r, _ in eps), tuple(f for _, f in eps)))
+        behaviors = None if eps[0][2] is None else tuple(b for _, _, b in eps)
+        out.append(Outcome(tuple(r for r, _, _ in eps), tuple(f for _, f, _ in eps), behaviors))
     return out
 
 
@@ -92,7 +94,7 @@ class InlineEvaluator:
     def evaluate(self, tasks: list[Task], parents: list[Genome]) -> list[Outcome]:
         self.runner.set_parents(parents)
         eps = [Episode(k, g, s) for k, g, s in _episodes(tasks)]
-        results = {k: (r, f) for k, r, f in self.runner.run(eps)}
+        results = {item[0]: item[1:] for item in self.runner.run(eps)}
         return _assemble(tasks, results)
 
     def close(self) -> None:
@@ -118,8 +120,8 @@ def _worker_main(wid: int, setup: WorkerSetup, ctrl, tasks_q, results_q) -> None
                 return [Episode(k, decode_wire(g, parents), s) for k, g, s in chunk]
 
             buf = []
-            for key, ret, frames in runner.run([], more):
-                buf.append((key, ret, frames))
+            for item in runner.run([], more):
+                buf.append(item)
                 if len(buf) >= 16:
                     results_q.put(("r", buf))
                     buf = []
@@ -182,8 +184,8 @@ class ProcessEvaluator:
         while done < self.n:
             msg = self._get()
             if msg[0] == "r":
-                for key, ret, frames in msg[1]:
-                    results[key] = (ret, frames)
+                for item in msg[1]:
+                    results[item[0]] = item[1:]
             elif msg[0] == "done":
                 done += 1
         return _assemble(tasks, results)

@@ -41,6 +41,7 @@ class Outcome:
 
     returns: tuple[float, ...]
     frames: tuple[int, ...]
+    behaviors: tuple[tuple[float, ...], ...] | None = None  # per episode, where the env defines one
 
 
 class Strategy:

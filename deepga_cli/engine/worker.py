@@ -42,6 +42,7 @@ class EpisodeRunner:
         self.arch, self.table, self.n_slots = arch, table, n_slots
         self.cache = ParentCache(arch, table, capacity=64, threads=1)
         self.slots = make_slots(env_spec, n_slots, max_frames)
+        self.bc_dim = int(getattr(self.slots, "bc_dim", 0))  # slots with behaviours define bc_dim and behaviors()
         self.policy = BatchedPolicy(arch, device)
         self.device = device
         self.weights = np.zeros((n_slots, arch.n_params), dtype=np.float32)
@@ -74,7 +75,11 @@ class EpisodeRunner:
         return x.unsqueeze(1)  # (K, M=1, ...)
 
     def run(self, episodes, more=None):
-        """Play `episodes` (and those `more()` returns when asked) and yield ``(key, return, frames)``.
+        """Play `episodes` (and those `more()` returns when asked) and yield ``(key, return, frames, behavior)``.
+
+        `behavior` is the episode's behaviour characteristic (a tuple of
+        floats, e.g. the Hard Maze's final (x, y)) when the slots offer one
+        (``slots.bc_dim``), else None.
 
         `more` is called whenever slots are free and the local queue is empty;
         it returns a list of further episodes, or an empty list when there are none.
@@ -126,10 +131,15 @@ class EpisodeRunner:
             obs, rewards, done, used = self.slots.step(actions)
             ret[live] += rewards[live]
             frames[live] += used[live]
+            ended = live[done[live]]
+            bcs = {}
+            if self.bc_dim and len(ended):
+                bcs = dict(zip(ended.tolist(), self.slots.behaviors(ended).tolist()))
             for row in range(k - 1, -1, -1):  # backwards, so moving the last row never skips one
                 slot = slot_of[row]
                 if done[slot]:
-                    yield key_of[row], float(ret[slot]), int(frames[slot])
+                    bc = bcs.get(slot)
+                    yield key_of[row], float(ret[slot]), int(frames[slot]), None if bc is None else tuple(bc)
                     free.append(slot)
                     last = len(slot_of) - 1
                     if row != last:
