@@ -11,7 +11,7 @@ import zlib
 
 import numpy as np
 
-PURPOSES = ("init", "parents", "mutation", "train-episode", "elite-episode", "archive", "eval-episode")
+PURPOSES = ("init", "parents", "mutation", "train-episode", "elite-episode", "archive", "eval-episode", "obs-stats")
 
 
 def _purpose_key(purpose: str) -> int:
