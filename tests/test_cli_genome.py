@@ -1,4 +1,4 @@
-"""`deepga decode`, `info` and `noise build|info|verify` through click's CliRunner on the golden vectors."""
+"""`deepga decode`, `info`, `compress` and `noise build|info|verify` through click's CliRunner on the golden vectors."""
 
 from __future__ import annotations
 
@@ -147,6 +147,64 @@ def test_info_text(run, name):
     r = run("info", VECTORS / name)
     assert r.exit_code == 0, r.output
     assert ".dga v1" in r.stdout and "compression" in r.stdout
+
+
+def test_info_of_a_derived_genome(run):
+    s = json.loads(run("info", VECTORS / "genome-mlp-derived.dga", "--json").stdout)
+    assert s["derived"] is True and s["child_index_max"] == 2_000 and s["n_mutations"] == 6
+    assert "offsets derived from child indices 0..2,000" in run("info", VECTORS / "genome-mlp-derived.dga").stdout
+    s = json.loads(run("info", VECTORS / "genome-mlp-5mut.dga", "--json").stdout)
+    assert s["derived"] is False and s["child_index_max"] is None
+
+
+# --- compress -------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("name", GENOMES)
+def test_compress_every_golden_genome(run, cache, tmp_path, name):
+    out = tmp_path / "min.dga"
+    r = run("compress", VECTORS / name, "-o", out, "--cache-dir", cache, "--json")
+    assert r.exit_code == 0, r.output
+    s = json.loads(r.stdout)
+    rec = GOLDEN[name]
+    assert s["params_sha256"] == rec["params_sha256"] and s["output_bytes"] == out.stat().st_size
+    assert s["input_bytes"] == rec["bytes"] and s["output_bytes"] <= rec["bytes"]
+    assert s["ratio"] == pytest.approx(4 * rec["n_params"] / s["output_bytes"])
+    assert s["n_mutations"] == rec["n_mutations"] and s["derived"] == ("derived" in name)
+    r = run("decode", out, "-o", tmp_path / "w.h5", "--cache-dir", cache)  # decode reads the compact form
+    assert r.exit_code == 0 and f"params_sha256 {rec['params_sha256']}" in r.stdout
+    assert json.loads(run("info", out, "--json").stdout)["compression_ratio"] == pytest.approx(s["ratio"])
+    if "compressed" in name:  # already the smallest form: compressing again gives the same bytes
+        assert out.read_bytes() == (VECTORS / name).read_bytes()
+
+
+def test_compress_text_in_place_and_strip_meta(run, cache, tmp_path):
+    p = tmp_path / "elite.dga"
+    p.write_bytes((VECTORS / "genome-atari-large-3mut.dga").read_bytes())
+    r = run("compress", p, "-o", p, "--strip-meta", "--cache-dir", cache)
+    assert r.exit_code == 0, r.output
+    n = p.stat().st_size
+    assert f"891 bytes (18,194x) -> {p}: {n:,} bytes" in r.stdout and "float32 weights, header included" in r.stdout
+    assert f"same params_sha256 {GOLDEN['genome-atari-large-3mut.dga']['params_sha256']}" in r.stdout
+    assert n < 300 and json.loads(run("info", p, "--json").stdout)["meta"] == {}
+    assert [q.name for q in tmp_path.iterdir()] == ["elite.dga"]  # temp file renamed, nothing left behind
+    r = run("compress", VECTORS / "genome-mlp-5mut.dga", "-o", tmp_path / "q.dga", "--cache-dir", cache, "--quiet")
+    assert r.exit_code == 0 and r.stdout == ""
+    assert json.loads(run("info", tmp_path / "q.dga", "--json").stdout)["meta"]["run_id"] == "golden"
+
+
+def test_compress_bad_input_is_one_line(run, cache, tmp_path):
+    out = tmp_path / "min.dga"
+    r = run("compress", VECTORS / "population-mlp.dga", "-o", out, "--cache-dir", cache)
+    assert_one_error_line(r, "population checkpoint (kind 2), not a genome")
+    other = NoiseTable.open(NoiseSpec(length=5000), cache_dir=tmp_path)
+    r = run("compress", VECTORS / "genome-mlp-derived.dga", "-o", out, "--noise-file", other.path)
+    assert_one_error_line(r, "made with noise table randn(seed=123, n=8,388,608)")
+    p = _damaged(tmp_path, "genome-atari-large-derived-compressed.dga", lambda b: b[:-1])
+    assert_one_error_line(run("compress", p, "-o", out, "--cache-dir", cache), str(p), "checksum does not match")
+    r = run("compress", VECTORS / "genome-mlp-init.dga", "-o", tmp_path / "nope" / "x.dga", "--cache-dir", cache)
+    assert_one_error_line(r, "no such file or folder")
+    assert not out.exists()
 
 
 # --- noise ----------------------------------------------------------------------------

@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 
 from deepga_cli import errors
-from deepga_cli.genome import dga
+from deepga_cli.genome import derived, dga, encoding
 from deepga_cli.genome.decode import decode, decode_naive
 from deepga_cli.genome.export import params_sha256
 from deepga_cli.genome.genome import Genome
@@ -56,6 +56,23 @@ def parts(data: bytes) -> tuple[dict, bytes, int, int]:
     raw = data[16 : 16 + hlen]
     if flags & 1:
         raw = zlib.decompress(raw)
+    return json.loads(raw), data[16 + hlen : -32], kind, flags
+
+
+def spec_d1() -> bytes:
+    """The dictionary D1 exactly as formats/dga.md prints it (the ```d1 block, lines joined by LF)."""
+    text = (ROOT / "formats" / "dga.md").read_text()
+    block = text.split("```d1\n", 1)[1].split("\n```", 1)[0]
+    return block.encode("ascii")
+
+
+def parts_d1(data: bytes) -> tuple[dict, bytes, int, int]:
+    """`parts` of a file whose header may be deflated with D1 (taken from the spec, not the code)."""
+    kind, flags, hlen = data[10], data[11], struct.unpack_from("<I", data, 12)[0]
+    raw = data[16 : 16 + hlen]
+    if flags & 1:
+        d = zlib.decompressobj(zdict=spec_d1())
+        raw = d.decompress(raw) + d.flush()
     return json.loads(raw), data[16 + hlen : -32], kind, flags
 
 
@@ -113,12 +130,30 @@ def test_golden_file_reads_and_decodes_to_its_checksum(name, table):
 
 
 def test_golden_objects_round_trip(noise):
-    for name, (obj, _) in make_vectors.files(noise).items():
+    for name, (obj, kw) in make_vectors.files(noise).items():
         back = dga.loads(golden_bytes(name))
         if isinstance(obj, dga.GenomeFile):
-            assert back.genome == obj.genome and back.arch == obj.arch and back.meta == obj.meta
+            assert back.genome == obj.genome and back.arch == obj.arch and back.env == obj.env
+            assert back.genome.children == obj.genome.children, name
+            assert back.meta == ({} if kw.get("strip_meta") else obj.meta), name
         else:
             assert back.genomes == obj.genomes and back.state == obj.state
+            assert [g.children for g in back.genomes] == [g.children for g in obj.genomes], name
+
+
+def test_golden_additions_use_what_they_pin():
+    """Each new golden file exercises its addition: the derived key, D1, minimal width, node_child."""
+    derived_h, _, _, _ = parts(golden_bytes("genome-mlp-derived.dga"))
+    assert derived_h["derived"] == {"chain": "deepga-derived-v1", "code": "rice:8"}  # 2,000 >> 8 = 7: a unary part
+    compressed = golden_bytes("genome-atari-large-compressed.dga")
+    assert compressed[11] == 1 and compressed[16 + 1] & 0x20  # deflated, FDICT set
+    h, _, _, _ = parts_d1(compressed)
+    assert h["arrays"][0] == {"name": "seeds", "dtype": "bits:22", "shape": [4]} and "meta" in h
+    h, _, _, _ = parts_d1(golden_bytes("genome-atari-large-derived-compressed.dga"))
+    assert "meta" not in h and h["arrays"][0]["shape"] == [1] and h["arrays"][1]["name"] == "children"
+    h, _, _, _ = parts(golden_bytes("population-mlp-derived.dga"))
+    assert [a["name"] for a in h["arrays"]] == ["node_parent", "node_offset", "node_sigma", "members", "node_child"]
+    assert "node_child" not in json.dumps(parts(golden_bytes("population-mlp.dga"))[0])
 
 
 def test_golden_layout_by_hand():
@@ -143,6 +178,81 @@ def test_golden_layout_by_hand():
     assert packed >> (23 * 6) == 0  # padding bits are zero
     assert np.frombuffer(body[seed_bytes : seed_bytes + 64], "<f8")[1] == 0.5
     assert data[-32:] == hashlib.sha256(data[:-32]).digest()
+
+
+def _independent_offsets(init: int, children, modulus: int) -> list[int]:
+    """formats/dga.md, Derived genomes, written again from the spec with hashlib alone."""
+    ident = hashlib.sha256(b"deepga-derived-v1" + struct.pack("<QQ", init, modulus)).digest()
+    out = []
+    for j in children:
+        ident = hashlib.sha256(ident + struct.pack("<I", j)).digest()
+        out.append(int.from_bytes(ident[:8], "little") % modulus)
+    return out
+
+
+def _rice_by_hand(body: bytes, k: int, count: int) -> tuple[list[int], int]:
+    """Rice-decode `count` indices bit by bit; returns them and the bits used."""
+    bits = [(body[b // 8] >> (b % 8)) & 1 for b in range(len(body) * 8)]
+    out, pos = [], 0
+    for _ in range(count):
+        q = 0
+        while bits[pos]:
+            q, pos = q + 1, pos + 1
+        pos += 1
+        r = sum(bits[pos + i] << i for i in range(k))
+        pos += k
+        out.append((q << k) | r)
+    return out, pos
+
+
+def test_golden_derived_layout_by_hand():
+    """The derived MLP genome with nothing but the spec: init in bits:23, Rice-coded children, hashlib offsets."""
+    data = golden_bytes("genome-mlp-derived.dga")
+    header, body, kind, flags = parts(data)
+    assert (kind, flags) == (1, 0)
+    assert header["arrays"] == [{"name": "seeds", "dtype": "bits:23", "shape": [1]},
+                                {"name": "children", "dtype": "<u1", "shape": [len(body) - 3]}]
+    assert header["sigmas"] == [[3, 0.005], [3, 0.002]]
+    init = int.from_bytes(body[:3], "little")
+    k = int(header["derived"]["code"].split(":")[1])
+    children, used = _rice_by_hand(body[3:], k, 6)
+    assert (init, children) == (4_194_301, [0, 3, 1, 2_000, 5, 17])
+    assert -(-used // 8) == len(body) - 3 and int.from_bytes(body[3:], "little") >> used == 0  # zero padding
+    modulus = header["noise"]["length"] - 212 + 1
+    back = dga.loads(data).genome
+    assert list(back.offsets) == _independent_offsets(init, children, modulus)
+    assert back.children == tuple(children)
+
+
+def test_golden_compressed_layout_by_hand():
+    """The compressed Atari genome: D1 from the spec inflates the header; seeds are bits:22."""
+    data = golden_bytes("genome-atari-large-compressed.dga")
+    stored = data[16 : 16 + struct.unpack_from("<I", data, 12)[0]]
+    assert int.from_bytes(stored[2:6], "big") == zlib.adler32(spec_d1()) == 0x4876C447
+    header, body, _, _ = parts_d1(data)
+    raw = canonical = json.dumps(header, sort_keys=True, separators=(",", ":"), ensure_ascii=True).encode()
+    assert zlib.decompressobj(zdict=spec_d1()).decompress(stored) == raw == canonical
+    packed = int.from_bytes(body, "little")
+    assert [(packed >> (22 * j)) & ((1 << 22) - 1) for j in range(4)] == [2_000_001, 17, 3_000_000, 123_456]
+    assert len(body) == 11 and packed >> 88 == 0
+
+
+def test_spec_dictionary_is_the_code_dictionary():
+    d1 = spec_d1()
+    assert d1 == encoding.D1
+    assert (len(d1), zlib.adler32(d1)) == (2_274, 0x4876C447)
+    assert hashlib.sha256(d1).hexdigest() == "b02a5029fd9e6c4bae2450f207a4ce7d1d197bdd260f6df1076c7b1fa7b317e8"
+
+
+def test_spec_worked_examples():
+    """The numbers formats/dga.md prints for the derived chain and the Rice code."""
+    text = (ROOT / "formats" / "dga.md").read_text()
+    ident = hashlib.sha256(b"deepga-derived-v1" + struct.pack("<QQ", 12345, 4_335_951)).hexdigest()
+    assert f"`id_0 = {ident}`" in text
+    assert _independent_offsets(12345, [0, 1, 7, 300], 4_335_951) == [1927669, 125807, 1258495, 340363]
+    assert "offsets `1927669, 125807, 1258495, 340363`" in text
+    assert encoding.rice_encode([0, 1, 7, 300], 6) == bytes.fromhex("0081e3b1") and "`00 81 E3 B1`" in text
+    assert encoding.rice_best_k([0, 1, 7, 300]) == 6
 
 
 def test_seed_bits_follow_the_table_length():
@@ -285,6 +395,82 @@ def _pop_with(noise, parent=None, sigma=None):
     return craft(header, p.tobytes() + o.tobytes() + s.tobytes() + m.tobytes(), kind=2)
 
 
+def _derived_genome(noise, children=(0, 5, 2)) -> Genome:
+    g = Genome.derived_root(100)
+    for j in children:
+        g = g.derived_child(j, 0.01, derived.modulus(noise.length, ARCH.n_params))
+    return g
+
+
+def _derived_parts(noise):
+    """Header and body of a derived genome file: seeds bits:23 [1], then children <u1 [2] (Rice K = 1, 9 bits)."""
+    header, body, _, _ = parts(dga.dumps_genome(dga.GenomeFile(_derived_genome(noise), noise, ARCH, ENV)))
+    assert header["derived"]["code"] == "rice:1" and len(body) == 3 + 2
+    return header, body
+
+
+def _derived_node_file(noise, child, offset=None) -> bytes:
+    """A population of one derived root (node 0) and one mutation node (node 1) with `child` per node."""
+    g = _derived_genome(noise, (4,))
+    header, _, _, _ = parts(dga.dumps_population(dga.PopulationFile((g,), noise, ARCH, ENV), deflate=False))
+    arrays = [np.array([dga.NO_PARENT, 0], "<u4"), np.array([100, g.offsets[0] if offset is None else offset], "<u4"),
+              np.array([0.0, 0.01], "<f4"), np.array([1], "<u4"), np.array(child, "<u4")]
+    header["arrays"][-1]["shape"] = [len(child)]
+    return craft(header, b"".join(a.tobytes() for a in arrays), kind=2)
+
+
+def derived_cases(noise):
+    """(error class, file bytes, message fragment) for the derived encoding and the dictionary D1."""
+    h, body = _derived_parts(noise)
+    assert dga.loads(craft(h, body)).genome.children == (0, 5, 2)  # the base case is valid
+    seeds, kids = h["arrays"]
+    code = h["derived"]
+    plain = {k: v for k, v in h.items() if k != "derived"}
+    other_dict = zlib.compressobj(9, zdict=b"another dictionary")
+    other = other_dict.compress(json.dumps(h).encode()) + other_dict.flush()
+    rice0 = encoding.rice_encode([0, 5, 2], 0)
+    # [2^31 - 1, 0, 0] with K = 31, its first bit set: a unary run of 32 ones, an index of 32 << 31
+    too_big = encoding.rice_encode([2**31 - 1, 0, 0], 31)
+    too_big = (int.from_bytes(too_big, "little") | 1).to_bytes(len(too_big), "little")
+    E = errors
+    return [
+        (E.DgaHeaderError, craft(_with(h, derived=dict(code, chain="deepga-derived-v2")), body), "derived must be"),
+        (E.DgaHeaderError, craft(_with(h, derived=dict(code, code="rice:32")), body), "K in [0, 31]"),
+        (E.DgaHeaderError, craft(_with(h, derived=dict(code, code="rice:01")), body), "derived must be"),
+        (E.DgaHeaderError, craft(_with(h, derived=dict(code, code="bits:8")), body), "derived must be"),
+        (E.DgaHeaderError, craft(_with(h, derived=dict(code, extra=1)), body), "derived must be"),
+        (E.DgaHeaderError, craft(_with(h, derived="rice:1"), body), "derived must be"),
+        (E.DgaHeaderError, craft(other, body, flags=1), "asks for preset dictionary"),
+        (E.DgaBodyError, craft(_with(h, arrays=[dict(seeds, shape=[2]), kids]), body[:3] + bytes(3) + body[3:]),
+         "holds the init offset alone"),
+        (E.DgaBodyError, craft(_with(h, arrays=[seeds]), body[:3]), "required array 'children' is missing"),
+        (E.DgaBodyError, craft(_with(h, arrays=[seeds, dict(kids, dtype="<u4")]), body + bytes(6)), "must have dtype in"),
+        (E.DgaBodyError, craft(_with(h, derived=dict(code, code="rice:0")), body[:3] + b"\xff\xff"),
+         "ends inside the Rice code of mutation 1"),
+        (E.DgaBodyError, craft(h, body[:3] + body[3:4]), "needs 2 bytes but only 1 remain"),
+        (E.DgaBodyError, craft(_with(h, derived=dict(code, code="rice:0"), arrays=[seeds, dict(kids, shape=[3])]),
+                               body[:3] + rice0 + b"\0"), "1 bytes more than"),
+        (E.DgaBodyError, craft(h, body[:-1] + bytes([body[-1] | 0x80])), "non-zero padding bits"),
+        (E.DgaBodyError, craft(_with(h, derived=dict(code, code="rice:31"), arrays=[seeds, dict(kids, shape=[len(too_big)])]),
+                               body[:3] + too_big), "is not below 4,294,967,295"),
+        (E.DgaBodyError, craft(_with(h, sigmas=[[10**30, 0.01]]), body), "cannot hold"),
+        (E.DgaBodyError, craft(_with(h, arrays=[seeds, dict(kids, name="kids")]), body), "unexpected arrays ['kids']"),
+        (E.DgaBodyError, craft(_with(plain, arrays=[dict(seeds, shape=[4]), kids]), pack4(noise) + body[3:]),
+         "unexpected arrays ['children']"),
+        (E.DgaSeedRangeError, craft(_with(h, noise=dict(h["noise"], length=100)), body), "no offset can be derived"),
+        (E.DgaBodyError, _derived_node_file(noise, [5, 4]), "a root's is 0 (derived)"),
+        (E.DgaBodyError, _derived_node_file(noise, [dga.NO_PARENT, 4]), "its parent node 0 is not derived"),
+        (E.DgaBodyError, _derived_node_file(noise, [0, 4], offset=7), "but its child index 4 derives offset"),
+        (E.DgaBodyError, _derived_node_file(noise, [0, 4, 4]), "node_child has 3 entries for 2 nodes"),
+    ]
+
+
+def pack4(noise) -> bytes:
+    """The seeds of `_derived_genome` written plain: init and three offsets in bits:23."""
+    g = _derived_genome(noise)
+    return encoding.pack_bits([g.init, *g.offsets], 23)
+
+
 def cases(noise):
     """(error class, file bytes, message fragment): each file has exactly one defect."""
     h, body = _genome_parts(noise)
@@ -358,7 +544,7 @@ def cases(noise):
         (E.DgaBodyError, _pop_with(noise, sigma=[0.5, 0.1]), "a root's node_sigma MUST be 0"),
         (E.DgaTrailingBytesError, craft(h, body + b"\0"), "1 bytes follow the declared arrays"),
         (E.DgaTrailingBytesError, craft(h, body + bytes(1000)), "1,000 bytes follow"),
-    ]
+    ] + derived_cases(noise)
 
 
 def test_every_error_class_of_the_spec_has_a_case(noise):

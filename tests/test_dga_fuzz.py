@@ -23,6 +23,7 @@ from hypothesis import strategies as st
 from deepga_cli.errors import DgaChecksumError, DgaError, DgaTruncatedError
 from deepga_cli.genome import dga
 from deepga_cli.genome.decode import decode
+from deepga_cli.genome.encoding import D1, rice_decode
 from deepga_cli.genome.noise import NoiseSpec, NoiseTable
 
 VECTORS = Path(__file__).resolve().parents[1] / "formats" / "vectors"
@@ -54,7 +55,7 @@ def flip(data: bytes, bit: int) -> bytes:
 
 
 def test_golden_files_are_small():
-    assert 5 >= len(GOLDEN) >= 3
+    assert 10 >= len(GOLDEN) >= 9  # the exhaustive tests below cost ~ the total size, squared per file
     assert all(len(d) < 1100 for d in GOLDEN.values())
 
 
@@ -85,8 +86,9 @@ def test_every_bit_flip_past_the_checksum_is_a_dga_error_or_a_valid_file(name):
     assert parsed < len(content) * 8
 
 
-def test_accepted_flips_still_decode_or_fail_cleanly(table):
-    content = GOLDEN["genome-mlp-5mut.dga"][:-32]
+@pytest.mark.parametrize("name", ["genome-mlp-5mut.dga", "genome-mlp-derived.dga"])
+def test_accepted_flips_still_decode_or_fail_cleanly(table, name):
+    content = GOLDEN[name][:-32]
     for bit in range(len(content) * 8):
         obj = parse(rechecksum(flip(content, bit)))
         if obj is not None and obj.arch.n_params <= len(table):
@@ -107,6 +109,18 @@ def test_random_bytes(data):
 def test_random_bytes_behind_a_valid_preamble_and_checksum(kind, flags, junk):
     pre = struct.pack("<8sHBBI", dga.MAGIC, 1, kind, flags, len(junk) // 2)
     parse(rechecksum(pre + junk))
+
+
+@FUZZ
+@given(st.binary(max_size=64), st.integers(0, 31), st.integers(0, 600))
+def test_random_rice_streams(data, k, count):
+    """A Rice stream decodes to exactly `count` indices below 2^32 - 1, or is one DgaBodyError."""
+    try:
+        values = rice_decode(data, k, count)
+    except DgaError as e:
+        assert type(e).__name__ == "DgaBodyError"
+        return
+    assert len(values) == count and all(0 <= v < 2**32 - 1 for v in values)
 
 
 edits = st.lists(
@@ -151,7 +165,10 @@ def _paths(obj, prefix=()):
 def _header_and_body(data: bytes):
     flags, hlen = data[11], struct.unpack_from("<I", data, 12)[0]
     raw = data[16 : 16 + hlen]
-    return json.loads(zlib.decompress(raw) if flags & 1 else raw), data[16 + hlen : -32]
+    if flags & 1:
+        d = zlib.decompressobj(zdict=D1)  # D1 where the stream asks for it (compressed golden files)
+        raw = d.decompress(raw) + d.flush()
+    return json.loads(raw), data[16 + hlen : -32]
 
 
 @FUZZ

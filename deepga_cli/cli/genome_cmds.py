@@ -1,4 +1,4 @@
-"""Commands on genomes and noise tables: `decode`, `info`, `noise build|info|verify`."""
+"""Commands on genomes and noise tables: `decode`, `info`, `compress`, `noise build|info|verify`."""
 
 from __future__ import annotations
 
@@ -10,6 +10,7 @@ import click
 
 from deepga_cli.cli.common import build_progress, console, noise_options, open_table, print_json
 from deepga_cli.genome import dga, export
+from deepga_cli.genome.atomic import write_atomic
 from deepga_cli.genome.decode import decode
 from deepga_cli.genome.genome import sigma_runs
 from deepga_cli.genome.noise import GENERATOR, PAPER_LENGTH, PAPER_SEED, NoiseSpec, NoiseTable, build, default_cache_dir
@@ -63,6 +64,8 @@ def genome_summary(path: Path, data: bytes, obj) -> dict:
             genome_sha256=g.digest(),
             init_offset=g.init,
             n_mutations=len(g),
+            derived=g.children is not None,
+            child_index_max=max(g.children, default=None) if g.children is not None else None,
             sigmas=[[c, s] for c, s in sigma_runs(g.sigmas)],
             compression_ratio=weights_bytes / len(data),
         )
@@ -96,6 +99,9 @@ def info_cmd(genome, as_json):
         runs = ", ".join(f"{c} x {v:g}" for c, v in s["sigmas"]) or "none"
         con.print(f"  genome      init {s['init_offset']:,}, {s['n_mutations']} mutations (sigma {runs})")
         con.print(f"  identity    {s['genome_sha256']}")
+        if s["derived"]:
+            top = "none" if s["child_index_max"] is None else f"0..{s['child_index_max']:,}"
+            con.print(f"  derived     offsets derived from child indices {top} (paper SI, smaller seeds)")
     else:
         con.print(f"  population  {s['n_members']} members, up to {s['n_mutations_max']} mutations")
     if s["obs_norm"]:
@@ -103,6 +109,43 @@ def info_cmd(genome, as_json):
     for k, v in sorted(s["meta"].items()):
         con.print(f"  {k:<11} {v}")
     con.print(f"  compression {s['compression_ratio']:,.0f}x against float32 weights")
+
+
+@click.command("compress")
+@click.argument("genome", type=GENOME_FILE)
+@click.option("-o", "--output", type=click.Path(dir_okay=False, path_type=Path), required=True,
+              help="Where to write the compressed genome (may be GENOME itself).")
+@click.option("--strip-meta", is_flag=True, help="Drop the optional provenance (meta); decoding never needs it.")
+@noise_options
+@click.option("--json", "as_json", is_flag=True, help="Print machine-readable JSON.")
+@click.option("--quiet", is_flag=True, help="Print nothing but errors.")
+def compress_cmd(genome, output, strip_meta, cache_dir, noise_file, as_json, quiet):
+    """Rewrite GENOME (.dga) as the smallest file that decodes to the same weights.
+
+    Seeds at their minimal bit width (28 for the paper's table), a derived
+    genome's child indices Rice-coded, the header deflated with the format's
+    preset dictionary. Both files are decoded on the noise table and must give
+    the same weight checksum before anything is written.
+    """
+    con = console(quiet or as_json)
+    data = genome.read_bytes()
+    gf = dga.expect_genome(dga.loads(data, str(genome)), str(genome))
+    table = open_table(gf.noise, cache_dir, noise_file, con)
+    out = dga.compress(gf, strip_meta)
+    sha = dga.check_lossless(gf, out, table)
+    write_atomic(output, out)
+    weights = 4 * gf.arch.n_params
+    s = {"input": str(genome), "output": str(output), "input_bytes": len(data), "output_bytes": len(out),
+         "n_params": gf.arch.n_params, "weights_bytes": weights, "input_ratio": weights / len(data),
+         "ratio": weights / len(out), "n_mutations": len(gf.genome), "derived": gf.genome.children is not None,
+         "meta_stripped": bool(strip_meta and gf.meta), "params_sha256": sha}
+    if as_json:
+        print_json(s)
+        return
+    how = "derived child indices" if s["derived"] else "bit-packed seeds"
+    con.print(f"{genome}: {len(data):,} bytes ({s['input_ratio']:,.0f}x) -> {output}: {len(out):,} bytes"
+              f" ({s['ratio']:,.0f}x against {weights:,} bytes of float32 weights, header included)")
+    con.print(f"  {len(gf.genome)} mutations as {how}; same params_sha256 {sha}")
 
 
 @click.group("noise")
@@ -168,4 +211,4 @@ def noise_verify(length, seed, cache_dir):
     console().print(f"{table.path}: OK, sha256 {sha} ({time.perf_counter() - t0:.1f} s)")
 
 
-COMMANDS = [decode_cmd, info_cmd, noise_group]
+COMMANDS = [decode_cmd, info_cmd, compress_cmd, noise_group]

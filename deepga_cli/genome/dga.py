@@ -3,8 +3,11 @@
 A genome file (kind 1) holds one genome with its noise table identity,
 architecture, environment and provenance; a population file (kind 2) holds
 many genomes as a forest of shared mutation nodes plus the training loop's
-state, for exact resume.  Every way a file can be wrong raises its own
-`DgaError` subclass; nothing here executes code from a file.
+state, for exact resume.  A derived genome (paper SI, smaller seeds) is
+stored as its child indices and read back with its offsets recomputed;
+`compress` writes the smallest file that decodes to the same weights.  Every
+way a file can be wrong raises its own `DgaError` subclass; nothing here
+executes code from a file.
 """
 
 from __future__ import annotations
@@ -13,8 +16,7 @@ import hashlib
 import json
 import math
 import struct
-import zlib
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -28,16 +30,30 @@ from deepga_cli.errors import (
     DgaError,
     DgaHeaderError,
     DgaHeaderTooLargeError,
+    DgaSeedRangeError,
     DgaTrailingBytesError,
     DgaTruncatedError,
     DgaUnknownKindError,
     DgaUnsupportedVersionError,
 )
+from deepga_cli.genome import derived
 from deepga_cli.genome.arch import Architecture
 from deepga_cli.genome.atomic import write_atomic
-from deepga_cli.genome.encoding import canonical_json, pack_bits, sigma_json, unpack_bits
+from deepga_cli.genome.decode import decode
+from deepga_cli.genome.encoding import (
+    canonical_json,
+    deflate as deflate_bytes,
+    inflate,
+    pack_bits,
+    rice_best_k,
+    rice_decode,
+    rice_encode,
+    rice_k,
+    sigma_json,
+    unpack_bits,
+)
 from deepga_cli.genome.genome import Genome, f32, sigma_runs
-from deepga_cli.genome.noise import NoiseIdentity
+from deepga_cli.genome.noise import NoiseIdentity, NoiseTable
 
 MAGIC = b"\x89DGA\r\n\x1a\n"
 VERSION = 1
@@ -47,9 +63,10 @@ PREAMBLE = struct.Struct("<8sHBBI")  # magic, version, kind, flags, header_len: 
 DIGEST = 32
 MAX_HEADER = 1 << 20
 NO_PARENT = 0xFFFFFFFF
+DERIVED_CHAIN = derived.DOMAIN.decode()  # "deepga-derived-v1", the only chain of format v1
 DTYPES = {"<u1": 1, "<u4": 4, "<u8": 8, "<i8": 8, "<f4": 4, "<f8": 8}
 TOP_KEYS = {
-    KIND_GENOME: {"format", "noise", "arch", "env", "arrays", "sigmas", "obs_norm", "meta"},
+    KIND_GENOME: {"format", "noise", "arch", "env", "arrays", "sigmas", "derived", "obs_norm", "meta"},
     KIND_POPULATION: {"format", "noise", "arch", "env", "arrays", "obs_norm", "meta", "state"},
 }
 
@@ -101,11 +118,12 @@ def _seed_bits(noise: NoiseIdentity) -> int:
 # --- writing ---------------------------------------------------------------
 
 
-def _assemble(kind: int, header: dict, body: list[bytes], deflate: bool) -> bytes:
+def _assemble(kind: int, header: dict, body: list[bytes], deflate: bool, dictionary: bool = False) -> bytes:
     raw = canonical_json(header)
     if len(raw) > MAX_HEADER:
         raise DgaHeaderTooLargeError(f"header of {len(raw):,} bytes exceeds the 1 MiB cap")
-    stored = zlib.compress(raw, 9) if deflate else raw
+    deflate = deflate or dictionary
+    stored = deflate_bytes(raw, dictionary) if deflate else raw
     if len(stored) > MAX_HEADER:
         raise DgaHeaderTooLargeError(f"stored header of {len(stored):,} bytes exceeds the 1 MiB cap")
     flags = FLAG_DEFLATE if deflate else 0
@@ -128,10 +146,15 @@ def _common_header(noise, arch, env, meta, obs_mean, obs_std, arrays, body):
     return header
 
 
-def dumps_genome(gf: GenomeFile, deflate: bool = False, seed_dtype: str | None = None) -> bytes:
-    """The bytes of a genome file; seeds bit-packed at the table's width unless `seed_dtype`."""
+def dumps_genome(gf: GenomeFile, deflate: bool = False, seed_dtype: str | None = None, dictionary: bool = False) -> bytes:
+    """The bytes of a genome file.
+
+    Seeds are bit-packed at the table's width unless `seed_dtype`; a derived
+    genome is written as its init and Rice-coded child indices; `dictionary`
+    deflates the header with the preset dictionary D1 (implies `deflate`).
+    """
     g = gf.genome
-    seeds = [g.init, *g.offsets]
+    seeds = [g.init] if g.children is not None else [g.init, *g.offsets]
     dtype = seed_dtype or f"bits:{_seed_bits(gf.noise)}"
     if dtype == "<u4":
         seed_bytes = np.asarray(seeds, dtype="<u4").tobytes()
@@ -139,38 +162,109 @@ def dumps_genome(gf: GenomeFile, deflate: bool = False, seed_dtype: str | None =
         seed_bytes = pack_bits(seeds, int(dtype.split(":")[1]))
     arrays = [{"name": "seeds", "dtype": dtype, "shape": [len(seeds)]}]
     body = [seed_bytes]
+    extra = {}
+    if g.children is not None:
+        modulus = derived.modulus(gf.noise.length, gf.arch.n_params)
+        if modulus < 1 or derived.offsets(g.init, g.children, modulus) != g.offsets:
+            raise ValueError("the derived genome's offsets do not follow from its child indices for this noise"
+                             " table and architecture; it was derived for another table or network")
+        k = rice_best_k(g.children)
+        body.append(rice_encode(g.children, k))
+        arrays.append({"name": "children", "dtype": "<u1", "shape": [len(body[-1])]})
+        extra["derived"] = {"chain": DERIVED_CHAIN, "code": f"rice:{k}"}
     header = _common_header(gf.noise, gf.arch, gf.env, gf.meta, gf.obs_mean, gf.obs_std, arrays, body)
+    header.update(extra)
     header["sigmas"] = [[c, sigma_json(s)] for c, s in sigma_runs(g.sigmas)]
     header["arrays"] = arrays
-    return _assemble(KIND_GENOME, header, body, deflate)
+    return _assemble(KIND_GENOME, header, body, deflate, dictionary)
+
+
+def compress(gf: GenomeFile, strip_meta: bool = False) -> bytes:
+    """The smallest lossless encoding of `gf` (formats/dga.md, Compact form).
+
+    Args:
+        gf: the genome file to re-encode.
+        strip_meta: drop the optional provenance (`meta`); decoding never needs it.
+
+    Returns:
+        The bytes of a genome file that reads back to the same genome, table,
+        architecture, environment and observation statistics: seeds at the
+        bit width of the largest one (derived genomes: child indices), the
+        header deflated with the preset dictionary D1.
+    """
+    if strip_meta:
+        gf = replace(gf, meta={})
+    g = gf.genome
+    largest = g.init if g.children is not None else g.max_offset()
+    return dumps_genome(gf, seed_dtype=f"bits:{max(1, largest.bit_length())}", dictionary=True)
+
+
+def check_lossless(original: GenomeFile, data: bytes, table: NoiseTable) -> str:
+    """The params SHA-256 that `original` and the file `data` both decode to on `table`.
+
+    Raises NoiseTableMismatchError unless `table` is the one `original` names,
+    and DgaError if `data` reads back to anything else (a bug: please report it).
+    """
+    table.require(original.noise)
+    back = expect_genome(loads(data))
+    same = (back.genome == original.genome and back.noise == original.noise and back.arch == original.arch
+            and back.env == original.env and _same_array(back.obs_mean, original.obs_mean)
+            and _same_array(back.obs_std, original.obs_std))
+    if same:
+        before, after = (_params_sha256(decode(f.genome, f.arch, table)) for f in (original, back))
+    if not same or before != after:
+        raise DgaError("the compressed file does not read back to the same genome and weights;"
+                       " this is a bug in deepga, please report it (nothing was written)")
+    return before
+
+
+def _params_sha256(theta: np.ndarray) -> str:
+    """`export.params_sha256` (which imports this module): SHA-256 of the little-endian float32 weights."""
+    return hashlib.sha256(np.ascontiguousarray(theta, dtype="<f4").tobytes()).hexdigest()
+
+
+def _same_array(a, b) -> bool:
+    return (a is None and b is None) or (a is not None and b is not None and np.array_equal(a, b))
 
 
 def population_nodes(genomes) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """The forest of shared prefixes: (parent, offset, sigma) per node and each genome's node."""
+    parent, offset, sigma, _, members = _forest(genomes)
+    return parent, offset, sigma, members
+
+
+def _forest(genomes) -> tuple[np.ndarray, ...]:
+    """`population_nodes` plus each node's child index (NOT_DERIVED where none; 0 for a derived root)."""
     index: dict[tuple, int] = {}
-    parent, offset, sigma, members = [], [], [], []
+    parent, offset, sigma, child, members = [], [], [], [], []
     for g in genomes:
-        key = (NO_PARENT, g.init)
+        kids = g.children if g.children is not None else (derived.NOT_DERIVED,) * len(g)
+        root = derived.NOT_DERIVED if g.children is None else 0
+        key = (NO_PARENT, g.init, root)
         node = index.get(key)
         if node is None:
             node = index[key] = len(parent)
-            parent.append(NO_PARENT), offset.append(g.init), sigma.append(0.0)
-        for o, s in zip(g.offsets, g.sigmas):
-            key = (node, o, s)
+            parent.append(NO_PARENT), offset.append(g.init), sigma.append(0.0), child.append(root)
+        for o, s, j in zip(g.offsets, g.sigmas, kids):
+            key = (node, o, s, j)
             nxt = index.get(key)
             if nxt is None:
                 nxt = index[key] = len(parent)
-                parent.append(node), offset.append(o), sigma.append(s)
+                parent.append(node), offset.append(o), sigma.append(s), child.append(j)
             node = nxt
         members.append(node)
-    return (np.asarray(parent, "<u4"), np.asarray(offset, "<u4"), np.asarray(sigma, "<f4"), np.asarray(members, "<u4"))
+    return (np.asarray(parent, "<u4"), np.asarray(offset, "<u4"), np.asarray(sigma, "<f4"), np.asarray(child, "<u4"),
+            np.asarray(members, "<u4"))
 
 
 def dumps_population(pf: PopulationFile, deflate: bool = True) -> bytes:
     """The bytes of a population file."""
-    parent, offset, sigma, members = population_nodes(pf.genomes)
+    parent, offset, sigma, child, members = _forest(pf.genomes)
+    columns = [("node_parent", parent), ("node_offset", offset), ("node_sigma", sigma), ("members", members)]
+    if (child != derived.NOT_DERIVED).any():
+        columns.append(("node_child", child))
     arrays, body = [], []
-    for name, a in (("node_parent", parent), ("node_offset", offset), ("node_sigma", sigma), ("members", members)):
+    for name, a in columns:
         arrays.append({"name": name, "dtype": a.dtype.str, "shape": list(a.shape)})
         body.append(a.tobytes())
     for name, a in pf.arrays.items():
@@ -298,6 +392,8 @@ def _check_header(header: dict) -> NoiseIdentity:
     for key in ("meta", "state"):
         if key in header and not isinstance(header[key], dict):
             raise DgaHeaderError(f"{key} must be a JSON object, got {type(header[key]).__name__}")
+    if "derived" in header:
+        _rice_k(header["derived"])  # the schema; the Rice stream itself is body
     if "obs_norm" in header:
         norm = header["obs_norm"]
         if not (isinstance(norm, dict) and set(norm) == {"mean", "std"} and all(isinstance(v, str) for v in norm.values())):
@@ -305,7 +401,17 @@ def _check_header(header: dict) -> NoiseIdentity:
     return noise
 
 
-def _sigma_runs(header: dict, decls) -> list[tuple[int, float]]:
+def _rice_k(d) -> int:
+    """The Rice parameter of a valid `derived` header value."""
+    ok = isinstance(d, dict) and set(d) == {"chain", "code"} and d["chain"] == DERIVED_CHAIN
+    k = rice_k(d["code"]) if ok else None
+    if k is None:
+        raise DgaHeaderError(f"derived must be {{'chain': {DERIVED_CHAIN!r}, 'code': 'rice:K'}} with K in [0, 31],"
+                             f" got {_short(d)}")
+    return k
+
+
+def _sigma_runs(header: dict, decls, is_derived: bool) -> list[tuple[int, float]]:
     """The sigma runs as (count, float32 sigma), checked against the declared seed count."""
     runs = header["sigmas"]
     rule = "sigmas must be a list of [count >= 1, finite float32 number] runs"
@@ -325,7 +431,7 @@ def _sigma_runs(header: dict, decls) -> list[tuple[int, float]]:
         total += run[0]
         out.append((run[0], v))
     seeds = [d for d in decls if d[0] == "seeds"]
-    if seeds and len(seeds[0][2]) == 1 and seeds[0][2][0] >= 1 and total != seeds[0][2][0] - 1:
+    if seeds and not is_derived and len(seeds[0][2]) == 1 and seeds[0][2][0] >= 1 and total != seeds[0][2][0] - 1:
         raise DgaHeaderError(
             f"sigma runs cover {total:,} mutations but the genome has {seeds[0][2][0] - 1:,}"
             " (rule: counts sum to the number of mutations)"
@@ -402,17 +508,11 @@ def _loads(data: memoryview) -> GenomeFile | PopulationFile:
         raise DgaChecksumError("SHA-256 checksum does not match: the file is corrupt or truncated")
     raw = bytes(data[PREAMBLE.size : PREAMBLE.size + hlen])
     if flags & FLAG_DEFLATE:
-        try:
-            d = zlib.decompressobj()
-            raw = d.decompress(raw, MAX_HEADER + 1)
-            if len(raw) > MAX_HEADER or d.unconsumed_tail or not d.eof or d.unused_data:
-                raise DgaHeaderError("deflated header does not inflate to one zlib stream of at most 1 MiB")
-        except zlib.error as e:
-            raise DgaHeaderError(f"deflated header is corrupt ({e})") from None
+        raw = inflate(raw, MAX_HEADER)
     header = _parse_header(raw, kind)
     decls = _declarations(header)
     noise = _check_header(header)
-    runs = _sigma_runs(header, decls) if kind == KIND_GENOME else None
+    runs = _sigma_runs(header, decls, "derived" in header) if kind == KIND_GENOME else None
     if not isinstance(header["arch"], dict):
         raise DgaArchitectureError("architecture description must be a JSON object")
     arch = Architecture.from_json(header["arch"])
@@ -422,20 +522,39 @@ def _loads(data: memoryview) -> GenomeFile | PopulationFile:
     env, meta = header["env"], header.get("meta", {})
     norm_names = set(header.get("obs_norm", {}).values())
     if kind == KIND_GENOME:
-        seeds = _array(parts, "seeds", SEED_DTYPES, 1)
-        if seeds.shape[0] < 1:
-            raise DgaBodyError("seeds array is empty: it must hold at least the init offset")
-        extra = set(parts) - {"seeds"} - norm_names
-        if extra:
-            raise DgaBodyError(f"genome file declares unexpected arrays {_short(sorted(extra))} (only seeds and obs_norm's)")
-        seeds = seeds.tolist()  # the body holds them, so the runs (which sum to their count) are small too
-        sigmas = tuple(v for count, v in runs for _ in range(count))
-        result = GenomeFile(Genome(seeds[0], tuple(seeds[1:]), sigmas), noise, arch, env, mean, std, meta)
+        genome = _genome(header, parts, runs, norm_names, noise, arch)
+        result = GenomeFile(genome, noise, arch, env, mean, std, meta)
     else:
         result = _population(parts, norm_names, noise, arch, env, header.get("state", {}), mean, std, meta)
     if used != len(body):
         raise DgaTrailingBytesError(f"{len(body) - used:,} bytes follow the declared arrays (rule: no trailing bytes)")
     return result
+
+
+def _genome(header, parts, runs, norm_names, noise: NoiseIdentity, arch: Architecture) -> Genome:
+    seeds = _array(parts, "seeds", SEED_DTYPES, 1)
+    if seeds.shape[0] < 1:
+        raise DgaBodyError("seeds array is empty: it must hold at least the init offset")
+    is_derived = "derived" in header
+    extra = set(parts) - {"seeds"} - ({"children"} if is_derived else set()) - norm_names
+    if extra:
+        allowed = "seeds, children" if is_derived else "seeds"
+        raise DgaBodyError(f"genome file declares unexpected arrays {_short(sorted(extra))} (only {allowed} and obs_norm's)")
+    if not is_derived:
+        seeds = seeds.tolist()  # the body holds them, so the runs (which sum to their count) are small too
+        return Genome(seeds[0], tuple(seeds[1:]), tuple(v for count, v in runs for _ in range(count)))
+    if seeds.shape[0] != 1:
+        raise DgaBodyError(f"a derived genome's seeds array holds the init offset alone, got {seeds.shape[0]:,} seeds")
+    coded = bytes(_array(parts, "children", ("<u1",), 1))
+    count = sum(c for c, _ in runs)  # bounded by the Rice stream before anything is expanded
+    children = rice_decode(coded, _rice_k(header["derived"]), count)
+    modulus = derived.modulus(noise.length, arch.n_params)
+    if modulus < 1:
+        raise DgaSeedRangeError(f"the network has {arch.n_params:,} parameters but the noise table only"
+                                f" {noise.length:,} values, so no offset can be derived")
+    init = int(seeds[0])
+    sigmas = tuple(v for c, v in runs for _ in range(c))
+    return Genome(init, derived.offsets(init, children, modulus), sigmas, tuple(children))
 
 
 def _population(parts, norm_names, noise, arch, env, state, mean, std, meta) -> PopulationFile:
@@ -457,6 +576,7 @@ def _population(parts, norm_names, noise, arch, env, state, mean, std, meta) -> 
         i = int(np.argmax(roots & (sigma != 0)))
         raise DgaBodyError(f"root node {i} has sigma {float(sigma[i])}; a root's node_sigma MUST be 0")
     par, off, sig = parent.tolist(), offset.tolist(), sigma.tolist()
+    child, is_derived = _node_children(parts, par, off, noise, arch)
     memo: dict[int, Genome] = {}
     for m in members.tolist():
         if m not in memo:
@@ -465,11 +585,29 @@ def _population(parts, norm_names, noise, arch, env, state, mean, std, meta) -> 
                 path.append(node)
                 node = par[node]
             path.reverse()
-            memo[m] = Genome(off[node], tuple(off[i] for i in path), tuple(sig[i] for i in path))
-    taken = {"node_parent", "node_offset", "node_sigma", "members"} | norm_names
+            kids = tuple(child[i] for i in path) if is_derived[m] else None
+            memo[m] = Genome(off[node], tuple(off[i] for i in path), tuple(sig[i] for i in path), kids)
+    taken = {"node_parent", "node_offset", "node_sigma", "node_child", "members"} | norm_names
     extra = {k: _array(parts, k, tuple(DTYPES) + SEED_DTYPES[1:]).copy() for k in parts if k not in taken}
     genomes = tuple(memo[m] for m in members.tolist())
     return PopulationFile(genomes, noise, arch, env, state, extra, mean, std, meta)
+
+
+def _node_children(parts, par: list, off: list, noise: NoiseIdentity, arch: Architecture) -> tuple[list, list]:
+    """Each node's child index and whether it is derived, checked against its offset (dga.md, kind 2)."""
+    if "node_child" not in parts:
+        return [], [False] * len(par)
+    child = _array(parts, "node_child", ("<u4",), 1).tolist()
+    if len(child) != len(par):
+        raise DgaBodyError(f"node_child has {len(child)} entries for {len(par)} nodes")
+    modulus = derived.modulus(noise.length, arch.n_params)
+    if modulus < 1 and any(j != derived.NOT_DERIVED for j in child):
+        raise DgaSeedRangeError(f"the network has {arch.n_params:,} parameters but the noise table only"
+                                f" {noise.length:,} values, so no offset can be derived")
+    try:
+        return child, derived.forest(par, off, child, modulus)
+    except ValueError as e:
+        raise DgaBodyError(str(e)) from None
 
 
 def expect_genome(obj: GenomeFile | PopulationFile, path: str | None = None) -> GenomeFile:

@@ -30,7 +30,7 @@ except ImportError:  # run from a checkout without the package installed
 
 import numpy as np  # noqa: E402
 
-from deepga_cli.genome import dga  # noqa: E402
+from deepga_cli.genome import derived, dga  # noqa: E402
 from deepga_cli.genome.decode import decode  # noqa: E402
 from deepga_cli.genome.export import params_sha256  # noqa: E402
 from deepga_cli.genome.genome import Genome  # noqa: E402
@@ -44,14 +44,27 @@ VECTORS_JSON = HERE / "vectors.json"
 MLP = mlp((8,), 4, output="argmax", hidden=(16,))  # 212 parameters: fc/w fc/b out/w out/b
 MLP_NORMC = mlp((8,), 2, output="continuous", init="normc", hidden=(16, 16))  # 450: fc1, fc2, out
 ATARI = atari_large(n_outputs=18)  # 4,052,658 parameters; offsets must be <= 2^23 - N = 4,335,950
+MLP_MODULUS = derived.modulus(TABLE.length, MLP.n_params)  # 8,388,397: derived offsets of MLP lie below it
+ATARI_MODULUS = derived.modulus(TABLE.length, ATARI.n_params)  # 4,335,951
 
 LUNAR = {"id": "LunarLander-v3", "profile": "deepga-v1"}
 FROSTBITE = {"id": "ALE/Frostbite-v5", "profile": "deepga-v1"}
 META = {"deepga": "0.1.0", "note": "golden vector of formats/dga.md"}  # literal, not __version__
 
 
+def _derived(init: int, children, sigmas, modulus: int) -> Genome:
+    g = Genome.derived_root(init)
+    for j, s in zip(children, sigmas):
+        g = g.derived_child(j, s, modulus)
+    return g
+
+
 def files(noise: NoiseIdentity) -> dict[str, tuple[object, dict]]:
-    """Each golden file's name -> (GenomeFile or PopulationFile, writer options)."""
+    """Each golden file's name -> (GenomeFile or PopulationFile, writer options).
+
+    The option ``compress`` (with ``strip_meta``) writes with `dga.compress`
+    instead of `dga.dumps_genome`.
+    """
     init = 4_194_301
     five = Genome(init, (17, 8_388_000, 1_234_567, 77_777, 3_000_001), (0.005, 0.005, 0.005, 0.002, 0.002))
     a, b = Genome(101).child(2_000_000, 0.005), Genome(202)
@@ -63,6 +76,19 @@ def files(noise: NoiseIdentity) -> dict[str, tuple[object, dict]]:
         a.child(5_000_000, 0.002),
         b.child(6_000_000, 0.002),
         a,  # the elite, copied unchanged: a member may repeat a node
+    )
+    # A derived lineage: index 2,000 (a long-lived parent's child) makes the Rice code use its unary part.
+    mlp_derived = _derived(4_194_301, (0, 3, 1, 2_000, 5, 17), (0.005,) * 3 + (0.002,) * 3, MLP_MODULUS)
+    r = Genome.derived_root(101)
+    d = r.derived_child(0, 0.005, MLP_MODULUS)
+    derived_population = (
+        r,  # a derived root
+        d,
+        d.derived_child(0, 0.005, MLP_MODULUS),
+        d.derived_child(1, 0.002, MLP_MODULUS),  # a sibling: same parent, next child index
+        d.child(5_000_000, 0.002),  # a plain mutation of a derived genome: a plain genome
+        Genome(202).child(6_000_000, 0.002),  # a plain lineage beside the derived ones
+        d,
     )
     return {
         "genome-mlp-init.dga": (dga.GenomeFile(Genome(init), noise, MLP, LUNAR, meta=META), {}),
@@ -84,6 +110,22 @@ def files(noise: NoiseIdentity) -> dict[str, tuple[object, dict]]:
             dga.GenomeFile(Genome(0, (4_335_950, 1_000_000, 123_456), (0.002,) * 3), noise, ATARI, FROSTBITE, meta=META),
             {},
         ),
+        "genome-mlp-derived.dga": (dga.GenomeFile(mlp_derived, noise, MLP, LUNAR, meta=META), {}),
+        "genome-atari-large-compressed.dga": (
+            # the largest seed, 3,000,000, needs 22 bits: one fewer than the table's 23
+            dga.GenomeFile(Genome(2_000_001, (17, 3_000_000, 123_456), (0.002,) * 3), noise, ATARI, FROSTBITE, meta=META),
+            {"compress": True},
+        ),
+        "genome-atari-large-derived-compressed.dga": (
+            dga.GenomeFile(_derived(1_234_567, (0, 41, 7, 63, 2), (0.002,) * 5, ATARI_MODULUS), noise, ATARI, FROSTBITE,
+                           meta=META),
+            {"compress": True, "strip_meta": True},
+        ),
+        "population-mlp-derived.dga": (
+            dga.PopulationFile(derived_population, noise, MLP, LUNAR, state={"generation": 2, "rng": "golden"},
+                               meta=META),
+            {},
+        ),
         "population-mlp.dga": (
             dga.PopulationFile(
                 population, noise, MLP, LUNAR,
@@ -100,7 +142,12 @@ def build_bytes(noise: NoiseIdentity) -> dict[str, bytes]:
     """The exact bytes of every golden file, written by the current writer."""
     out = {}
     for name, (obj, kw) in files(noise).items():
-        out[name] = dga.dumps_genome(obj, **kw) if isinstance(obj, dga.GenomeFile) else dga.dumps_population(obj, **kw)
+        if kw.get("compress"):
+            out[name] = dga.compress(obj, strip_meta=kw.get("strip_meta", False))
+        elif isinstance(obj, dga.GenomeFile):
+            out[name] = dga.dumps_genome(obj, **kw)
+        else:
+            out[name] = dga.dumps_population(obj, **kw)
     return out
 
 
