@@ -271,6 +271,18 @@ class SnapshotSlots(UintSlots):
         self._active &= ~done
         return self._stack.copy().transpose(0, 2, 3, 1), rewards, done, frames
 
+    def render(self, slot: int) -> np.ndarray:
+        """The slot's screen at full resolution: ALE's `getScreenRGB`, uint8 (210, 160, 3), a fresh array.
+
+        After a `step` it is the last frame that step emulated (the one that
+        ended the episode, if it ended). Right after `reset_slots` it is NOT
+        the episode's first screen: restoring a snapshot does not bring the
+        screen back, so a recorder takes one frame per step.
+        """
+        self._check_open()
+        slot = _check_int("slot", slot, 0, self.n_slots - 1)
+        return self._ales[slot].getScreenRGB()
+
     def close(self) -> None:
         """Drop the emulators; the slots cannot be used afterwards."""
         self._ales = []
