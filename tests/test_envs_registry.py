@@ -34,7 +34,8 @@ def test_every_listed_name_resolves_to_itself(name):
     spec = resolve_env(name)
     assert spec.name == name
     assert spec.family in FAMILIES
-    assert spec.id == FAMILIES[spec.family].prefix + name
+    family = FAMILIES[spec.family]
+    assert spec.id == family.prefix + name + family.suffix
 
 
 @pytest.mark.parametrize("typed", ["Frostbite", "frostbite", "FROSTBITE", "ALE/Frostbite", "ale/frostbite",
@@ -52,7 +53,26 @@ def test_env_names_are_sorted_unique_and_include_the_paper_games():
     names = env_names()
     assert names == sorted(set(names))
     assert set(PAPER_ATARI_GAMES) <= set(names)
-    assert env_names("atari") == names  # one family so far
+    assert sorted(env_names("atari") + env_names("maze") + env_names("mujoco")) == names
+    assert env_names("maze") == ["HardMaze", "ImageHardMaze"]
+    assert {"Humanoid-v5", "Humanoid-v4", "Hopper-v5"} <= set(env_names("mujoco"))
+
+
+@pytest.mark.parametrize("typed,family,env_id", [
+    ("HardMaze", "maze", "deepga/HardMaze-v0"), ("deepga/HardMaze-v0", "maze", "deepga/HardMaze-v0"),
+    ("imagehardmaze", "maze", "deepga/ImageHardMaze-v0"),
+    ("Humanoid", "mujoco", "Humanoid-v5"), ("humanoid-v4", "mujoco", "Humanoid-v4"), ("Hopper", "mujoco", "Hopper-v5"),
+    ("ALE/Pong-v5", "atari", "ALE/Pong"),
+])
+def test_families_resolve_their_own_spellings(typed, family, env_id):
+    spec = resolve_env(typed)
+    assert (spec.family, spec.id) == (family, env_id)
+    assert resolve_env(spec.id) == spec  # the recorded id resolves to itself
+
+
+def test_a_gymnasium_version_is_kept_for_mujoco_and_ignored_for_atari():
+    assert resolve_env("Humanoid-v4") != resolve_env("Humanoid-v5")
+    assert resolve_env("Pong-v4") == resolve_env("Pong-v5") == resolve_env("Pong")
 
 
 def test_unknown_name_suggests_the_close_one():

@@ -1,4 +1,4 @@
-"""Imports flow one way: cli -> engine -> {genome, policies, envs}; every layer may import errors."""
+"""Imports flow one way: cli -> {engine, reporting} -> {genome, policies, envs}; every layer may import errors."""
 
 from __future__ import annotations
 
@@ -13,7 +13,8 @@ ALLOWED = {
     "policies": {"policies", "genome", "errors"},
     "envs": {"envs", "errors"},
     "engine": {"engine", "genome", "policies", "envs", "errors"},
-    "cli": {"cli", "engine", "genome", "policies", "envs", "errors"},
+    "reporting": {"reporting", "genome", "envs", "errors"},
+    "cli": {"cli", "engine", "reporting", "genome", "policies", "envs", "errors"},
 }
 
 

@@ -13,7 +13,7 @@ from deepga_cli.genome.arch import Architecture, Layer
 from deepga_cli.policies.registry import ARCHITECTURES, atari_large, mlp, nature_dqn
 from deepga_cli.policies.torch_net import BatchedPolicy, module_from_flat, obs_to_input
 
-PRESET_INPUTS = {"atari-large": (84, 84, 4), "nature-dqn": (84, 84, 4), "mlp": (376,)}
+PRESET_INPUTS = {"atari-large": (84, 84, 4), "nature-dqn": (84, 84, 4), "mlp": (376,), "mlp-small": (11,)}
 
 
 # --- the reference: written from the spec, sharing no code with the policy ----------
@@ -284,3 +284,22 @@ def test_bad_inputs_raise_typed_errors():
         BatchedPolicy(nature_dqn())(torch.zeros(1, 1_693_362), torch.zeros(1, 1, 84, 84, 4, dtype=torch.uint8))
     with pytest.raises(ConfigError, match="theta"):
         module_from_flat(arch, np.zeros(5, np.float32))
+
+
+@pytest.mark.parametrize("threads", [1, 2])
+def test_one_individual_alone_gets_the_bits_it_gets_in_a_batch(threads):
+    """An episode must not depend on what else is in play: K = 1 takes torch's other GEMM path unless padded."""
+
+    before = torch.get_num_threads()
+    torch.set_num_threads(threads)
+    try:
+        arch = mlp((348,), 17)
+        policy = BatchedPolicy(arch)
+        g = torch.Generator().manual_seed(0)
+        w = torch.randn(9, arch.n_params, generator=g) * 0.05
+        x = torch.randn(9, 1, 348, generator=g)
+        full = policy.forward(w, x)
+        for k in range(9):
+            assert torch.equal(policy.forward(w[k : k + 1], x[k : k + 1]), full[k : k + 1])
+    finally:
+        torch.set_num_threads(before)

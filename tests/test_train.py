@@ -59,7 +59,7 @@ def test_run_folder_contents(straight):
     folder, records = straight
     assert [r["generation"] for r in records] == [1, 2, 3, 4]
     cfg = json.loads((folder / "config.json").read_text())
-    assert TrainConfig.from_json(cfg["config"]) == TINY
+    assert TrainConfig.from_json(cfg["config"]) == TINY.replace(profile="deepga-v1")  # recorded resolved
     log = timing_free(folder)
     assert len(log) == 4
     for r in records:

@@ -81,9 +81,9 @@ def cli():
 
 
 def _register():
-    from deepga_cli.cli import eval_cmds, genome_cmds, import_cmds, train_cmds
+    from deepga_cli.cli import eval_cmds, genome_cmds, import_cmds, report_cmds, train_cmds
 
-    for module in (genome_cmds, train_cmds, eval_cmds, import_cmds):
+    for module in (genome_cmds, train_cmds, eval_cmds, import_cmds, report_cmds):
         for command in module.COMMANDS:
             cli.add_command(command)
 

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 
 import click
@@ -9,11 +10,13 @@ import click
 from deepga_cli.cli.common import build_progress, console
 from deepga_cli.cli.render import TrainDisplay
 from deepga_cli.engine import run as run_mod
-from deepga_cli.engine.config import ALGORITHMS, RunOptions
-from deepga_cli.engine.evaluate import TEST_MAX_FRAMES, evaluate
+from deepga_cli.engine.config import ALGORITHMS, SEED_MODES, RunOptions
+from deepga_cli.engine.evaluate import START_PROTOCOL, evaluate, test_max_frames
 from deepga_cli.engine.presets import PRESETS, TEST_EPISODES
 from deepga_cli.envs import FAMILIES
+from deepga_cli.errors import CheckpointWriteError
 from deepga_cli.genome import dga
+from deepga_cli.genome.atomic import write_atomic
 from deepga_cli.genome.arch import INIT_RULES
 from deepga_cli.policies.registry import ARCHITECTURES
 
@@ -58,7 +61,8 @@ def _options(f):
         click.option("--preset", type=click.Choice(sorted(PRESETS)), default="atari", show_default=True,
                      help="Starting values for every option below (quickstart: a few minutes on a laptop)."),
         click.option("--env", default=None, help="Environment: an Atari game (Frostbite, Skiing, ...) or id."),
-        click.option("--algo", type=click.Choice(ALGORITHMS), default=None, help="ga: the simple GA; rs: random search."),
+        click.option("--algo", type=click.Choice(ALGORITHMS), default=None,
+                     help="ga: the simple GA; rs: random search; ns: the GA selecting by novelty (GA-NS)."),
         click.option("--arch", type=click.Choice(sorted(ARCHITECTURES)), default=None, help="Network."),
         click.option("--init", type=click.Choice(INIT_RULES), default=None, help="Weight initialisation rule."),
         click.option("--frames", type=Frames(), default=None, help="Budget in game frames (e.g. 1e9)."),
@@ -76,7 +80,14 @@ def _options(f):
         click.option("--noise-length", type=click.IntRange(1, 2**32), default=None,
                      help="Noise table length (a prefix of the paper's table)."),
         click.option("--preprocessing", "profile", type=click.Choice(_PROFILES), default=None,
-                     help="Observation pipeline: deepga-v1 (fast C++ env) or paper-2018 (the authors' own)."),
+                     help="Observation pipeline: Atari deepga-v1 (fast C++ env) or paper-2018 (the authors' own);"
+                          " Hard Maze final-distance or per-step reward."),
+        click.option("--seed-mode", type=click.Choice(SEED_MODES), default=None,
+                     help="derived: each mutation stored as a child index of a few bits (the SI's compact encoding)."),
+        click.option("--novelty-k", type=int, default=None, help="GA-NS: nearest neighbours averaged for novelty."),
+        click.option("--archive-p", type=float, default=None, help="GA-NS: archive insertion probability."),
+        click.option("--obs-norm-policies", type=int, default=None,
+                     help="Normalise inputs by statistics of this many random policies' episodes (0: off)."),
     ]
     for o in reversed(opts):
         f = o(f)
@@ -138,9 +149,16 @@ def resume_cmd(run_folder, frames, generations, workers, slots, device, quiet, c
 def _test(run, episodes: int, con) -> None:
     """Score best.dga on fresh test episodes (the paper's protocol, fewer episodes)."""
     best = dga.read_genome(run.folder / "best.dga")
-    con.print(f"testing best.dga on {episodes} episodes (up to 30 random no-ops, cap {TEST_MAX_FRAMES:,} frames) ...")
-    s = evaluate(best, run.table, episodes, seed=0, workers=run.options.workers, slots=run.options.slots,
+    cap = test_max_frames(run.env_spec)
+    con.print(f"testing best.dga on {episodes} episodes ({START_PROTOCOL[run.env_spec.family]}, cap {cap:,} frames) ...")
+    s = evaluate(best, run.table, episodes, seed=0, max_frames=cap, workers=run.options.workers, slots=run.options.slots,
                  device=run.options.device).summary()
+    s["genome"] = "best.dga"
+    try:  # beside the run, for `deepga report`
+        write_atomic(run.folder / "test.json", (json.dumps(s, indent=2, sort_keys=True) + "\n").encode())
+    except OSError as e:
+        raise CheckpointWriteError(f"cannot write {run.folder / 'test.json'}: {e.strerror or e};"
+                                   " the run itself is complete; free space and rerun the test with deepga eval") from None
     con.print(f"[bold]best elite test score[/]: mean {s['mean']:.1f}, median {s['median']:.1f}, "
               f"min {s['min']:.0f}, max {s['max']:.0f} over {s['episodes']} episodes"
               f" (full protocol: deepga eval {run.folder / 'best.dga'} --episodes 200)")
@@ -160,10 +178,15 @@ def envs_cmd(show_all):
     """List the environments `deepga train --env` accepts."""
     from deepga_cli.envs import PAPER_ATARI_GAMES, env_names
 
-    names = env_names() if show_all else list(PAPER_ATARI_GAMES)
     con = console()
+    names = env_names("atari") if show_all else list(PAPER_ATARI_GAMES)
     con.print(("Atari games shipped with ale-py:" if show_all else "The paper's 13 Atari games (--all for every game):"))
     con.print("  " + ", ".join(names))
+    con.print("Hard Maze (--algo ns or ga; deterministic, 400 steps):")
+    con.print("  " + ", ".join(env_names("maze")))
+    mujoco = [n for n in env_names("mujoco") if "-v" not in n] if not show_all else env_names("mujoco")
+    con.print("MuJoCo (Gymnasium ids; a bare name is the newest version; any continuous-action Gymnasium id works):")
+    con.print("  " + ", ".join(mujoco))
 
 
 COMMANDS = [train_cmd, resume_cmd, envs_cmd]

@@ -13,7 +13,8 @@ from dataclasses import dataclass
 from deepga_cli.errors import ConfigError
 from deepga_cli.genome.noise import PAPER_LENGTH, PAPER_SEED
 
-ALGORITHMS = ("ga", "rs")
+ALGORITHMS = ("ga", "rs", "ns")
+SEED_MODES = ("plain", "derived")
 
 
 @dataclass(frozen=True)
@@ -21,7 +22,7 @@ class TrainConfig:
     """What a run computes. Defaults are the paper's Atari settings."""
 
     env: str = "Frostbite"  # environment short name or id (see `deepga envs`)
-    algo: str = "ga"  # "ga": the simple GA; "rs": random search (fresh initialisations only)
+    algo: str = "ga"  # "ga": the simple GA; "rs": random search; "ns": the GA selecting by novelty (GA-NS)
     arch: str = "atari-large"  # network from the architecture registry
     init: str = "scaled"  # "scaled" (paper's Xavier variant) or "normc" (Humanoid experiments)
     population: int = 1000  # N offspring evaluated per generation; the unmodified elite is the +1
@@ -37,7 +38,11 @@ class TrainConfig:
     seed: int = 0  # the run seed: every random choice derives from it
     noise_seed: int = PAPER_SEED  # the noise table: RandomState(noise_seed).randn(noise_length)
     noise_length: int = PAPER_LENGTH
-    profile: str = "deepga-v1"  # the environment's preprocessing profile
+    profile: str | None = None  # the env's preprocessing profile; None: its family's default (Atari "deepga-v1")
+    novelty_k: int = 25  # GA-NS: novelty = mean distance to this many nearest behaviours
+    archive_p: float = 0.01  # GA-NS: chance that an offspring's behaviour enters the archive
+    seed_mode: str = "plain"  # "plain": 28-bit table offsets; "derived": offsets hashed from parent + child index
+    obs_norm_policies: int = 0  # inputs normalised by stats of this many random policies' episodes (0: none)
 
     def __post_init__(self):
         validate(self)
@@ -88,6 +93,12 @@ def validate(c: TrainConfig) -> None:
     from deepga_cli.genome.arch import INIT_RULES
 
     _check(c.algo in ALGORITHMS, f"--algo must be one of {ALGORITHMS}, got {c.algo!r}")
+    _check(c.seed_mode in SEED_MODES, f"--seed-mode must be one of {SEED_MODES}, got {c.seed_mode!r}")
+    _check(isinstance(c.novelty_k, int) and c.novelty_k >= 1, f"--novelty-k must be >= 1, got {c.novelty_k}")
+    _check(isinstance(c.archive_p, (int, float)) and 0 <= c.archive_p <= 1,
+           f"--archive-p must be a probability in [0, 1], got {c.archive_p}")
+    _check(isinstance(c.obs_norm_policies, int) and c.obs_norm_policies >= 0,
+           f"--obs-norm-policies must be >= 0, got {c.obs_norm_policies}")
     _check(c.init in INIT_RULES, f"--init must be one of {INIT_RULES}, got {c.init!r}")
     _check(isinstance(c.population, int) and c.population >= 1, f"--population must be >= 1, got {c.population}")
     _check(

@@ -16,11 +16,14 @@ selection included), so a run overshoots by less than one generation.
 from __future__ import annotations
 
 import hashlib
+import io
 import json
 import os
 import time
 from dataclasses import dataclass
 from pathlib import Path
+
+import numpy as np
 
 from deepga_cli import __version__
 from deepga_cli.engine.config import RunOptions, TrainConfig
@@ -34,6 +37,7 @@ from deepga_cli.genome.noise import GENERATOR, NoiseSpec, NoiseTable
 from deepga_cli.policies.registry import build_architecture
 
 RUN_FILES = ("config.json", "log.jsonl", "elite.dga", "best.dga", "checkpoint.dga")
+BEHAVIORS_DIR = "behaviors"  # behaviors/g000001.npz ...: where each generation's episodes ended (envs with a BC)
 TIMING_KEYS = ("wall_s", "fps", "eta_s")  # the only log fields that differ between identical runs
 
 
@@ -50,15 +54,21 @@ class Run:
     env_spec: object
     frames_total: int = 0
     wall_s: float = 0.0
+    obs_norm: tuple | None = None  # (mean, std) float32 input normalisation, stored in every genome
 
     @property
     def run_id(self) -> str:
         return run_id(self.config)
 
 
+# Config fields added after 0.1.0: left out of the run id while at their default, so older runs keep theirs.
+_LATER_FIELDS = {"novelty_k": 25, "archive_p": 0.01, "seed_mode": "plain", "obs_norm_policies": 0}
+
+
 def run_id(config: TrainConfig) -> str:
     """A run's name derived from what it computes, budget aside (so identical runs write identical files)."""
-    d = {k: v for k, v in config.to_json().items() if k not in ("frames", "generations")}
+    d = {k: v for k, v in config.to_json().items()
+         if k not in ("frames", "generations") and not (k in _LATER_FIELDS and v == _LATER_FIELDS[k])}
     return hashlib.sha256(json.dumps(d, sort_keys=True).encode()).hexdigest()[:12]
 
 
@@ -78,8 +88,25 @@ def _setup(folder: Path, config: TrainConfig, options: RunOptions, cache_dir, pr
             f"--noise-length {len(table):,} is shorter than the network ({arch.n_params:,} parameters);"
             f" use --noise-length >= {arch.n_params:,}"
         )
+    if config.algo == "ns" and not info.bc_dim:
+        raise ConfigError(f"--algo ns needs an env whose episodes have a behaviour characteristic; {spec.id} has"
+                          " none (the Hard Maze has its final position); use --algo ga or --env HardMaze")
+    if config.obs_norm_policies and info.obs_dtype == "uint8":
+        raise ConfigError(f"--obs-norm-policies applies to vector observations; {spec.id} observes images;"
+                          " use --obs-norm-policies 0")
     strategy = STRATEGIES[config.algo](config, arch.n_params, len(table))
     return Run(folder, config, options, strategy, table, arch, spec)
+
+
+def _normalisation(run: Run) -> tuple | None:
+    """The run's input statistics: from random policies' episodes (the paper's Humanoid set-up), or None."""
+    c = run.config
+    if not c.obs_norm_policies:
+        return None
+    from deepga_cli.engine.obs_stats import compute_obs_stats
+
+    return compute_obs_stats(run.env_spec, run.arch, run.table, c.obs_norm_policies, c.seed, c.max_episode_frames,
+                             n_slots=run.options.slots)
 
 
 def start(folder, config: TrainConfig, options: RunOptions = RunOptions(), force: bool = False,
@@ -92,11 +119,17 @@ def start(folder, config: TrainConfig, options: RunOptions = RunOptions(), force
             f"run folder {folder} already holds a run ({', '.join(existing)});"
             f" continue it with `deepga resume {folder}` or overwrite it with --force"
         )
+    if config.profile is None:  # recorded resolved, so the run id never depends on a family default
+        config = config.replace(profile=resolve_env(config.env).profile)
     run = _setup(folder, config, options, cache_dir, progress)
+    run.obs_norm = _normalisation(run)
     try:
         folder.mkdir(parents=True, exist_ok=True)
         for f in existing:
             (folder / f).unlink()
+        if (folder / BEHAVIORS_DIR).is_dir():
+            for f in (folder / BEHAVIORS_DIR).glob("g*.npz"):
+                f.unlink()
         _write_config(run)
     except OSError as e:
         raise CheckpointWriteError(_io_message(folder, e)) from None
@@ -144,11 +177,13 @@ def resume(folder, frames: int | None = None, generations: int | None = None, op
         if not isinstance(pop, dga.PopulationFile) or pop.state.get("run_id") != run_id(config):
             raise RunFolderError(f"{ckpt} does not belong to the run in {folder}/config.json")
         run.table.require(pop.noise, "checkpoint")
-        run.strategy.restore(list(pop.genomes), pop.state["strategy"])
+        run.strategy.restore(list(pop.genomes), pop.state["strategy"], dict(pop.arrays))
+        run.obs_norm = None if pop.obs_mean is None else (pop.obs_mean, pop.obs_std)
         run.frames_total = int(pop.state["frames_total"])
         run.wall_s = float(pop.state["wall_s"])
         _mend_log(folder, run.strategy.generation, pop.state.get("last_record"))
     else:
+        run.obs_norm = _normalisation(run)
         _mend_log(folder, 0, None)
     try:
         _write_config(run)
@@ -183,21 +218,30 @@ def _io_message(where, e: OSError) -> str:
 def _genome_file(run: Run, genome, score: float, generation: int, role: str) -> dga.GenomeFile:
     meta = {"deepga": __version__, "run_id": run.run_id, "generation": generation, "fitness": score,
             "role": role, "algo": run.config.algo}
+    mean, std = run.obs_norm or (None, None)
     return dga.GenomeFile(genome, run.table.identity, run.arch, {"id": run.env_spec.id, "profile": run.config.profile},
-                          meta=meta)
+                          obs_mean=mean, obs_std=std, meta=meta)
 
 
 def _checkpoint(run: Run, record: dict) -> None:
     s = run.strategy
     genomes, state = s.state()
+    mean, std = run.obs_norm or (None, None)
     pop = dga.PopulationFile(
         tuple(genomes), run.table.identity, run.arch, {"id": run.env_spec.id, "profile": run.config.profile},
         state={"run_id": run.run_id, "strategy": state, "frames_total": run.frames_total, "wall_s": run.wall_s,
                "last_record": record},
+        obs_mean=mean, obs_std=std, arrays=s.arrays(),
         meta={"deepga": __version__, "run_id": run.run_id, "generation": s.generation},
     )
     folder = run.folder
     try:
+        data = s.generation_data()
+        if data is not None:
+            (folder / BEHAVIORS_DIR).mkdir(exist_ok=True)
+            buf = io.BytesIO()
+            np.savez(buf, **data)
+            write_atomic(folder / BEHAVIORS_DIR / f"g{s.generation:06d}.npz", buf.getvalue())
         dga.write(folder / "elite.dga", _genome_file(run, s.elite, s.elite_score, s.generation, "elite"))
         dga.write(folder / "best.dga", _genome_file(run, s.best, s.best_score, s.best_generation, "best"))
         dga.write(folder / "checkpoint.dga", pop)
@@ -220,7 +264,7 @@ def budget_left(run: Run) -> bool:
 def train(run: Run):
     """Run generations until the budget is spent, yielding one record (a dict) per generation."""
     setup = WorkerSetup(run.env_spec, run.arch, str(run.table.path), run.table.identity, run.options.slots,
-                        run.config.max_episode_frames, run.options.device)
+                        run.config.max_episode_frames, run.options.device, run.obs_norm)
     if not budget_left(run):
         return
     evaluator = make_evaluator(setup, run.options.workers, run.table)

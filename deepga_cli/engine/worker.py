@@ -29,18 +29,20 @@ from deepga_cli.policies.torch_net import BatchedPolicy, obs_to_input
 class Episode:
     """One episode to play: `key` says where its result goes."""
 
-    key: tuple[int, int]  # (task index, episode index)
-    genome: Genome
+    key: object  # e.g. (task index, episode index)
+    genome: Genome | np.ndarray  # a genome, or fixed float32 weights (`deepga eval net.h5`)
     seed: int
+
+NORM_CLIP = 5.0  # normalised inputs are clipped to [-5, 5], as the paper's code did
 
 
 class EpisodeRunner:
     """Plays episodes of many genomes at once in `n_slots` environment slots."""
 
-    def __init__(self, env_spec, arch: Architecture, table: NoiseTable, n_slots: int, max_frames: int,
+    def __init__(self, env_spec, arch: Architecture, table: NoiseTable | None, n_slots: int, max_frames: int,
                  device: str = "cpu", obs_norm=None):
         self.arch, self.table, self.n_slots = arch, table, n_slots
-        self.cache = ParentCache(arch, table, capacity=64, threads=1)
+        self.cache = None if table is None else ParentCache(arch, table, capacity=64, threads=1)  # None: weights only
         self.slots = make_slots(env_spec, n_slots, max_frames)
         self.bc_dim = int(getattr(self.slots, "bc_dim", 0))  # slots with behaviours define bc_dim and behaviors()
         self.policy = BatchedPolicy(arch, device)
@@ -57,8 +59,11 @@ class EpisodeRunner:
         """Keep exactly these genomes decoded (the current generation's parents)."""
         self.cache.keep_only(parents)
 
-    def _load(self, row: int, genome: Genome) -> None:
-        self.cache.get(genome, out=self.weights[row])
+    def _load(self, row: int, genome) -> None:
+        if isinstance(genome, np.ndarray):
+            self.weights[row] = genome
+        else:
+            self.cache.get(genome, out=self.weights[row])
         if self.device != "cpu":
             self._weights_t[row].copy_(torch.from_numpy(self.weights[row]))
 
@@ -71,10 +76,10 @@ class EpisodeRunner:
         x = obs_to_input(obs, self.device)
         if self.obs_norm is not None:
             mean, std = self.obs_norm
-            x = (x - mean) / std
+            x = torch.clamp((x - mean) / std, -NORM_CLIP, NORM_CLIP)
         return x.unsqueeze(1)  # (K, M=1, ...)
 
-    def run(self, episodes, more=None):
+    def run(self, episodes, more=None, on_step=None):
         """Play `episodes` (and those `more()` returns when asked) and yield ``(key, return, frames, behavior)``.
 
         `behavior` is the episode's behaviour characteristic (a tuple of
@@ -83,6 +88,7 @@ class EpisodeRunner:
 
         `more` is called whenever slots are free and the local queue is empty;
         it returns a list of further episodes, or an empty list when there are none.
+        `on_step(slots)`, if given, is called after every step (videos).
 
         Weight rows are kept compact: the episodes in play own rows ``[0, k)``
         (``slot_of[r]`` is row r's env slot), so each step's forward covers
@@ -129,6 +135,8 @@ class EpisodeRunner:
                 out = self.policy.act(self._weights_t[:k], self._input(obs[live]))[:, 0]
             actions[live] = out.cpu().numpy()
             obs, rewards, done, used = self.slots.step(actions)
+            if on_step is not None:
+                on_step(self.slots)
             ret[live] += rewards[live]
             frames[live] += used[live]
             ended = live[done[live]]

@@ -6,10 +6,18 @@ preprocessing profile; `resolve_env` turns what a user typed into one, and
 `env_info` / `make_slots` dispatch on its family.
 
 A family is one entry in `FAMILIES`: its names, its profiles and the module
-that builds its slots. Only ``"atari"`` exists now; ``"mujoco"`` (Humanoid)
-and ``"maze"`` (Image Hard Maze) are added by giving them an entry and a module
-with the same two functions, ``env_info(spec)`` and
-``make_slots(spec, n_slots, max_frames, num_threads)``.
+that builds its slots, which defines the same two functions,
+``env_info(spec)`` and ``make_slots(spec, n_slots, max_frames, num_threads)``:
+
+- ``"atari"``: the games ale-py ships ("Frostbite", "ALE/Frostbite"; a "-vN"
+  suffix is accepted and selects nothing);
+- ``"maze"``: the Hard Maze (``deepga/HardMaze-v0``, ``deepga/ImageHardMaze-v0``);
+- ``"mujoco"``: Gymnasium's MuJoCo tasks by their Gymnasium ids, the version
+  meaning what it means there ("Humanoid-v4" observes 376 numbers, "Humanoid"
+  is the newest, v5, with 348), and any other registered Gymnasium id with
+  continuous actions and vector observations. Its names come from
+  Gymnasium's registry, read when first needed (importing gymnasium costs
+  ~0.2 s, which `deepga --help` should not pay).
 """
 
 from __future__ import annotations
@@ -19,7 +27,7 @@ import importlib
 import importlib.util
 import json
 import re
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from functools import cache
 from pathlib import Path
@@ -69,15 +77,16 @@ ATARI_GAMES: Mapping[str, str] = _atari_games()  # short name ("Frostbite") -> a
 class EnvSpec:
     """One environment as deepga plays it: what it is and how its observations are made."""
 
-    id: str  # canonical id, e.g. "ALE/Frostbite"; what .dga files and run configs record
-    family: str  # "atari" for now ("mujoco", "maze" later): the module that builds its slots
-    game: str  # the family's own key: ale-py's ROM id for Atari, e.g. "frostbite"
+    id: str  # canonical id, e.g. "ALE/Frostbite", "deepga/HardMaze-v0", "Humanoid-v5"; what files record
+    family: str  # "atari", "maze" or "mujoco": the module that builds its slots
+    game: str  # the family's own key: ale-py's ROM id for Atari ("frostbite"), the Gymnasium id for MuJoCo
     profile: str = ATARI_DEFAULT_PROFILE  # preprocessing profile name, e.g. "deepga-v1"
 
     @property
     def name(self) -> str:
-        """The short name, e.g. "Frostbite"."""
-        return self.id.split("/", 1)[-1]
+        """The short name, e.g. "Frostbite", "HardMaze", "Humanoid-v5"."""
+        name = self.id.split("/", 1)[-1]
+        return _VERSION.sub("", name) if self.family != "mujoco" else name
 
 
 @dataclass(frozen=True)
@@ -89,18 +98,41 @@ class EnvInfo:
     n_outputs: int  # network outputs: the size of the action set for "argmax" policies
     output: str  # "argmax" (discrete actions) or "continuous"
     action_names: tuple[str, ...] = ()  # discrete actions by name, e.g. ("NOOP", "FIRE", ...)
+    bc_dim: int = 0  # length of an episode's behaviour characteristic (Hard Maze: final (x, y)); 0: none
 
 
 @dataclass(frozen=True)
 class Family:
     """A kind of environment: its names, its preprocessing profiles and the module that runs it."""
 
-    prefix: str  # id prefix: "ALE/" + short name is the canonical id
-    games: Mapping[str, str]  # short name -> the family's game key
+    prefix: str  # id prefix: "ALE/" + short name (+ suffix) is the canonical id
+    games: Mapping[str, str] | Callable[[], Mapping[str, str]]  # short name -> game key (or a loader of it)
     profiles: tuple[str, ...]  # preprocessing profiles it offers
     default_profile: str  # the one resolve_env picks when none is given
     module: str  # defines env_info(spec) and make_slots(spec, n_slots, max_frames, num_threads)
     default_max_frames: int  # episode cap when a caller gives none, in the family's frame unit
+    suffix: str = ""  # id suffix, e.g. "-v0" for the Hard Maze
+    versioned: bool = False  # "-vN" is part of a name (Gymnasium ids), not a suffix to ignore
+    aliases: Mapping[str, str] | Callable[[], Mapping[str, str]] | None = None  # other name -> short name
+    lookup: str | None = None  # module function: any other name -> short name or None
+
+    def names(self) -> Mapping[str, str]:
+        return self.games() if callable(self.games) else self.games
+
+    def alias_names(self) -> Mapping[str, str]:
+        return self.aliases() if callable(self.aliases) else (self.aliases or {})
+
+
+def _mujoco_games() -> Mapping[str, str]:
+    from deepga_cli.envs.mujoco import GAMES
+
+    return GAMES
+
+
+def _mujoco_aliases() -> Mapping[str, str]:
+    from deepga_cli.envs.mujoco import ALIASES
+
+    return ALIASES
 
 
 # Profiles played by a module other than their family's: (family, profile) -> module.
@@ -109,29 +141,56 @@ PROFILE_MODULES: Mapping[tuple[str, str], str] = MappingProxyType({
     ("atari", "paper-2018"): "deepga_cli.envs.paper2018",
 })
 
+MAZE_GAMES: Mapping[str, str] = MappingProxyType({"HardMaze": "hard-maze", "ImageHardMaze": "image-hard-maze"})
+MAZE_PROFILES = ("final-distance", "per-step")  # fitness: minus the final distance, or minus its change each step
+
 FAMILIES: Mapping[str, Family] = MappingProxyType({
     "atari": Family("ALE/", ATARI_GAMES, tuple(dict.fromkeys([*ATARI_PROFILES, "paper-2018"])),
                     ATARI_DEFAULT_PROFILE, "deepga_cli.envs.atari", 20_000),
+    "maze": Family("deepga/", MAZE_GAMES, MAZE_PROFILES, MAZE_PROFILES[0], "deepga_cli.envs.maze", 400,
+                   suffix="-v0"),
+    "mujoco": Family("", _mujoco_games, ("deepga-v1",), "deepga-v1", "deepga_cli.envs.mujoco", 1000,
+                     versioned=True, aliases=_mujoco_aliases, lookup="lookup"),
 })
 
 _VERSION = re.compile(r"-v\d+$", re.IGNORECASE)  # "ALE/Pong-v5": the suffix picks no settings here
 
 
 @cache
-def _index() -> dict[str, tuple[str, str]]:
-    """Every accepted spelling, lower-cased -> (family, short name)."""
-    index: dict[str, tuple[str, str]] = {}
-    for family_name, family in FAMILIES.items():
-        for short, game in family.games.items():
-            for key in (short, family.prefix + short, game):
-                index.setdefault(key.lower(), (family_name, short))
+def _index(family_name: str) -> dict[str, str]:
+    """Every accepted spelling of one family's envs, lower-cased -> short name."""
+    family = FAMILIES[family_name]
+    index: dict[str, str] = {}
+    for short, game in family.names().items():
+        for key in (short, family.prefix + short, family.prefix + short + family.suffix, game):
+            index.setdefault(key.lower(), short)
+    for alias, short in family.alias_names().items():
+        index.setdefault(alias.lower(), short)
     return index
+
+
+def _find(name: str) -> tuple[str, str] | None:
+    """(family, short name) of a name: exact spellings first, then without a "-vN" suffix, then lookups."""
+    typed = name.strip().lower()
+    unversioned = _VERSION.sub("", typed)
+    for family_name, family in FAMILIES.items():  # in order: Atari and maze names never load gymnasium's list
+        hit = _index(family_name).get(typed)
+        if hit is None and not family.versioned:
+            hit = _index(family_name).get(unversioned)
+        if hit is not None:
+            return family_name, hit
+    for family_name, family in FAMILIES.items():
+        if family.lookup:
+            short = getattr(importlib.import_module(family.module), family.lookup)(name.strip())
+            if short is not None:
+                return family_name, short
+    return None
 
 
 def env_names(family: str | None = None) -> list[str]:
     """Short names of every known environment (of one family if given), sorted: the CLI's choices."""
     families = FAMILIES.values() if family is None else [FAMILIES[family]]
-    return sorted(short for fam in families for short in fam.games)
+    return sorted(short for fam in families for short in fam.names())
 
 
 def _unknown(name: str) -> UnknownNameError:
@@ -168,7 +227,7 @@ def resolve_env(name: str, profile: str | None = None) -> EnvSpec:
         UnknownNameError: the name or the profile is not known; the message
             suggests close names.
     """
-    hit = _index().get(_VERSION.sub("", str(name).strip()).lower())
+    hit = _find(str(name))
     if hit is None:
         raise _unknown(str(name))
     family_name, short = hit
@@ -179,7 +238,8 @@ def resolve_env(name: str, profile: str | None = None) -> EnvSpec:
             f"profile {profile!r} is not a preprocessing profile of {family_name} env {short!r};"
             f" choose one of {list(family.profiles)}"
         )
-    return EnvSpec(family.prefix + short, family_name, family.games[short], profile)
+    game = family.names().get(short, short)  # a looked-up Gymnasium id is its own key
+    return EnvSpec(family.prefix + short + family.suffix, family_name, game, profile)
 
 
 def _module(spec: EnvSpec):

@@ -32,16 +32,23 @@ def nature_dqn(input_shape=(84, 84, 4), n_outputs=18, output="argmax", init="sca
     return Architecture("nature-dqn", tuple(input_shape), layers, output=output, init=init)
 
 
-def mlp(input_shape=(376,), n_outputs=17, output="continuous", init="scaled", hidden=(256, 256)) -> Architecture:
+def mlp(input_shape=(376,), n_outputs=17, output="continuous", init="scaled", hidden=(256, 256),
+        name="mlp") -> Architecture:
     """A tanh MLP (the paper's Humanoid policy: 2 x 256, linear outputs)."""
     layers = tuple(Layer("dense", h, "tanh") for h in hidden) + (Layer("dense", n_outputs, "linear"),)
-    return Architecture("mlp", tuple(input_shape), layers, output=output, init=init)
+    return Architecture(name, tuple(input_shape), layers, output=output, init=init)
+
+
+def mlp_small(input_shape=(11,), n_outputs=2, output="continuous", init="scaled") -> Architecture:
+    """A 2 x 32 tanh MLP: the sensor Hard Maze's network (Lehman & Stanley's were smaller still)."""
+    return mlp(input_shape, n_outputs, output, init, hidden=(32, 32), name="mlp-small")
 
 
 ARCHITECTURES = {
     "atari-large": atari_large,
     "nature-dqn": nature_dqn,
     "mlp": mlp,
+    "mlp-small": mlp_small,
 }
 
 

@@ -155,6 +155,11 @@ class BatchedPolicy:
         K, M = x.shape[:2]
         if K * M == 0:
             return x.new_zeros(K, M, self.n_outputs)
+        if K == 1:
+            # One matrix alone takes another GEMM path in torch (threaded over its reduction): other
+            # bits than the same row inside a batch. Two rows keep every individual's outputs the same
+            # whatever else is in play, so an episode never depends on its neighbours (DESIGN.md inv. 2).
+            return self.forward(weights.expand(2, -1), x.expand(2, *x.shape[1:]))[:1]
         x = x.reshape(K * M, *x.shape[2:])
         for step in self._steps:
             w = weights[:, step.w_off : step.w_off + step.w_size]
