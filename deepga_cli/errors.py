@@ -46,6 +46,10 @@ class EnvError(DeepgaError):
     """An environment that cannot be built or run as asked."""
 
 
+class ClusterError(DeepgaError):
+    """A Ray cluster that cannot be reached, refuses the connection or keeps losing its workers."""
+
+
 class SeedListError(DeepgaError):
     """A published seed list (the paper authors' JSON genome) that is not well formed."""
 

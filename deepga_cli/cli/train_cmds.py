@@ -100,6 +100,9 @@ def _speed_options(f):
     f = click.option("--slots", type=click.IntRange(1, 1024), default=16, show_default=True,
                      help="Episodes each worker plays at once.")(f)
     f = click.option("--device", type=click.Choice(["cpu", "cuda"]), default="cpu", show_default=True)(f)
+    f = click.option("--ray", "ray_address", default=None, metavar="ADDRESS",
+                     help="Evaluate on the Ray cluster at ADDRESS ('auto' or HOST:PORT; pip install 'deepga[ray]');"
+                          " --workers then counts actors, 0 = one per cluster CPU.")(f)
     f = click.option("--quiet", is_flag=True, help="Print only the final summary.")(f)
     f = click.option("--cache-dir", type=click.Path(file_okay=False, path_type=Path), envvar="DEEPGA_CACHE_DIR",
                      default=None, show_envvar=True, help="Cache folder for noise tables.")(f)
@@ -114,7 +117,7 @@ def _speed_options(f):
 @click.option("--force", is_flag=True, help="Overwrite an existing run in --out.")
 @click.option("--test-episodes", type=click.IntRange(0), default=None,
               help="Test episodes to score best.dga with at the end [default: from the preset; quickstart 8].")
-def train_cmd(preset, workers, slots, device, quiet, cache_dir, out, force, test_episodes, **values):
+def train_cmd(preset, workers, slots, device, ray_address, quiet, cache_dir, out, force, test_episodes, **values):
     """Train with the GA (or random search) until the frame budget is spent.
 
     Writes a run folder: config.json, log.jsonl, elite.dga, best.dga and
@@ -125,7 +128,7 @@ def train_cmd(preset, workers, slots, device, quiet, cache_dir, out, force, test
     config = base.replace(**changes)
     out = out or Path("runs") / f"{config.env.replace('/', '_')}-{config.algo}-seed{config.seed}"
     con = console(quiet)
-    options = RunOptions(workers=workers, slots=slots, device=device)
+    options = RunOptions(workers=workers, slots=slots, device=device, ray=ray_address)
     run = run_mod.start(out, config, options, force=force, cache_dir=cache_dir, progress=build_progress(con))
     _drive(run, con, quiet)
     n = TEST_EPISODES.get(preset, 0) if test_episodes is None else test_episodes
@@ -138,10 +141,10 @@ def train_cmd(preset, workers, slots, device, quiet, cache_dir, out, force, test
 @click.option("--frames", type=Frames(), default=None, help="New budget in game frames.")
 @click.option("--generations", type=click.IntRange(1), default=None, help="New generation limit.")
 @_speed_options
-def resume_cmd(run_folder, frames, generations, workers, slots, device, quiet, cache_dir):
+def resume_cmd(run_folder, frames, generations, workers, slots, device, ray_address, quiet, cache_dir):
     """Continue RUN_FOLDER from its last checkpoint (optionally with a new budget)."""
     con = console(quiet)
-    options = RunOptions(workers=workers, slots=slots, device=device)
+    options = RunOptions(workers=workers, slots=slots, device=device, ray=ray_address)
     run = run_mod.resume(run_folder, frames, generations, options, cache_dir=cache_dir, progress=build_progress(con))
     _drive(run, con, quiet)
 

@@ -81,6 +81,7 @@ class RunOptions:
     workers: int = 0  # evaluation processes; 0 = one per CPU
     slots: int = 16  # episodes played at once per worker (vector env slots)
     device: str = "cpu"  # where forward passes run ("cpu" or "cuda")
+    ray: str | None = None  # Ray cluster address ("auto" or HOST:PORT); None: this machine's processes
 
 
 def _check(ok: bool, message: str) -> None:

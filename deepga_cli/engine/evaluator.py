@@ -209,8 +209,12 @@ def default_workers() -> int:
         return os.cpu_count() or 1
 
 
-def make_evaluator(setup: WorkerSetup, workers: int, table: NoiseTable | None = None):
-    """Inline for one worker, processes for more (0 = one per CPU)."""
+def make_evaluator(setup: WorkerSetup, workers: int, table: NoiseTable | None = None, ray_address: str | None = None):
+    """Inline for one worker, processes for more (0 = one per CPU), Ray actors given a cluster address."""
+    if ray_address:
+        from deepga_cli.engine.ray_evaluator import make_ray_evaluator
+
+        return make_ray_evaluator(setup, ray_address, workers)
     n = workers or default_workers()
     if n == 1:
         return InlineEvaluator(setup, table)

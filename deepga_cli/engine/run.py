@@ -267,7 +267,7 @@ def train(run: Run):
                         run.config.max_episode_frames, run.options.device, run.obs_norm)
     if not budget_left(run):
         return
-    evaluator = make_evaluator(setup, run.options.workers, run.table)
+    evaluator = make_evaluator(setup, run.options.workers, run.table, run.options.ray)
     try:
         while budget_left(run):
             t0 = time.perf_counter()
