@@ -13,7 +13,7 @@ from deepga_cli.genome.arch import Architecture, Layer
 from deepga_cli.policies.registry import ARCHITECTURES, atari_large, mlp, nature_dqn
 from deepga_cli.policies.torch_net import BatchedPolicy, module_from_flat, obs_to_input
 
-PRESET_INPUTS = {"atari-large": (84, 84, 4), "nature-dqn": (84, 84, 4), "mlp": (376,), "mlp-small": (11,)}
+PRESET_INPUTS = {"atari-large": (84, 84, 4), "nature-dqn": (84, 84, 4), "mlp": (376,), "mlp-small": (11,), "conv-small": (84, 84, 4)}
 
 
 # --- the reference: written from the spec, sharing no code with the policy ----------

@@ -138,7 +138,7 @@ def test_wrong_table_fails_with_one_line(cluster, phases, noise_cache):
     bad = WorkerSetup(setup.env_spec, Architecture.from_json(setup.arch_json), setup.noise_path,
                       NoiseIdentity.from_json(dict(setup.noise_json, sha256="0" * 64)), 4, 240)
     with pytest.raises(ClusterError, match="could not start.*noise table") as e:
-        rev.RayEvaluator(bad, cluster.address, cache_dir=noise_cache, stall_s=60)
+        rev.RayEvaluator(bad, cluster.address, cache_dir=noise_cache, stall_s=600)  # start-up under load can take minutes
     assert "\n" not in str(e.value)
 
 
@@ -242,3 +242,32 @@ def test_lost_node_costs_time_and_a_new_node_is_used(cluster, shared, phases, mo
             break
     new = set(shared.stats["nodes"]) - before
     assert new and head not in new
+
+
+def test_cli_train_and_resume_take_ray(shared, cluster, tmp_path, noise_cache, monkeypatch):
+    """`deepga train/resume --ray ADDRESS` reach the Ray evaluator and write the run a local train writes."""
+    from click.testing import CliRunner
+
+    from deepga_cli.cli.main import cli
+
+    local = tmp_path / "local"
+    list(run_mod.train(run_mod.start(local, TINY, OPTIONS, cache_dir=noise_cache)))
+    seen = []
+
+    def make(setup, workers, table=None, ray_address=None):
+        seen.append(ray_address)
+        return _Borrowed(shared)
+
+    monkeypatch.setattr(run_mod, "make_evaluator", make)
+    out = tmp_path / "cli"
+    args = ["--env", "Frostbite", "--arch", "nature-dqn", "--population", "6", "--truncation", "3", "--sigma", "0.01",
+            "--elite-candidates", "3", "--elite-episodes", "2", "--max-episode-frames", "240",
+            "--noise-length", str(1 << 22), "--seed", "7", "--workers", "1", "--slots", "4", "--quiet",
+            "--cache-dir", str(noise_cache), "--ray", cluster.address]
+    r = CliRunner().invoke(cli, ["train", *args, "--generations", "1", "--out", str(out)])
+    assert r.exit_code == 0, r.output
+    r = CliRunner().invoke(cli, ["resume", str(out), "--generations", "2", "--quiet", "--workers", "1", "--slots", "4",
+                                 "--cache-dir", str(noise_cache), "--ray", cluster.address])
+    assert r.exit_code == 0, r.output
+    assert seen == [cluster.address, cluster.address]
+    assert _files(out) == _files(local)

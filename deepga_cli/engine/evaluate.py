@@ -19,7 +19,6 @@ import json
 import multiprocessing as mp
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from concurrent.futures.process import BrokenProcessPool
-from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable
@@ -30,7 +29,7 @@ import torch
 from deepga_cli.engine.evaluator import EvaluatorError, WorkerSetup, default_workers, make_evaluator
 from deepga_cli.engine.seeding import episode_seeds
 from deepga_cli.engine.strategies import Task
-from deepga_cli.engine.worker import Episode, EpisodeRunner
+from deepga_cli.engine.worker import Episode, EpisodeRunner, one_torch_thread
 from deepga_cli.envs import EnvSpec, env_info, resolve_env
 from deepga_cli.errors import ConfigError, DeepgaError
 from deepga_cli.genome.arch import Architecture
@@ -226,15 +225,6 @@ def evaluate(gf: GenomeFile, table: NoiseTable, episodes: int, seed: int = 0, ma
     return Scores(tuple(returns), tuple(frames), seed, max_frames)
 
 
-@contextmanager
-def _one_thread():
-    """torch on one thread while playing, as the workers do (the results never depend on thread count)."""
-    before = torch.get_num_threads()
-    torch.set_num_threads(1)
-    try:
-        yield
-    finally:
-        torch.set_num_threads(before)
 
 
 _POOL: tuple | None = None  # a pool worker's (runner, weights), built once by `_pool_start`
@@ -286,7 +276,7 @@ def evaluate_net(net: Net, episodes: int, seed: int = 0, max_frames: int = TEST_
     if n_workers == 1:
         runner, theta = net_runner(net, spec, n_slots, max_frames, device), _theta(net)
         try:
-            with _one_thread():
+            with one_torch_thread():
                 for item in runner.run([Episode(i, theta, s) for i, s in jobs]):
                     got([item])
         finally:

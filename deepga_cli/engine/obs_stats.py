@@ -39,12 +39,13 @@ bytes for any `n_slots` (tests/test_envs_mujoco.py checks it).
 from __future__ import annotations
 
 from collections.abc import Callable
-from contextlib import closing, contextmanager
+from contextlib import closing
 
 import numpy as np
 import torch
 
 from deepga_cli.engine.seeding import episode_seeds, stream
+from deepga_cli.engine.worker import one_torch_thread
 from deepga_cli.envs.registry import EnvSpec, env_info, make_slots
 from deepga_cli.errors import ConfigError
 from deepga_cli.genome.arch import Architecture
@@ -60,15 +61,6 @@ MIN_BATCH = 2  # rows per forward: torch's batched matmul takes another path for
 Progress = Callable[[int, int], None]  # (episodes done, episodes in all)
 
 
-@contextmanager
-def _one_thread():
-    """torch on one thread while playing, as the evaluator's workers do (two threads on two busy cores: 10x slower)."""
-    before = torch.get_num_threads()
-    torch.set_num_threads(1)
-    try:
-        yield
-    finally:
-        torch.set_num_threads(before)
 
 
 def policy_offsets(arch: Architecture, table: NoiseTable, n_policies: int, seed: int) -> np.ndarray:
@@ -153,7 +145,7 @@ def compute_obs_stats(
         obs[slots] = first
         add(slots, first)
 
-    with closing(make_slots(spec, n_slots, max_frames)) as env, _one_thread():
+    with closing(make_slots(spec, n_slots, max_frames)) as env, one_torch_thread():
         start(np.arange(n_slots))
         while True:
             live = env.active

@@ -12,6 +12,7 @@ the worker or what else runs (DESIGN.md invariant 2).
 from __future__ import annotations
 
 from collections import deque
+from contextlib import contextmanager
 from dataclasses import dataclass
 
 import numpy as np
@@ -34,6 +35,18 @@ class Episode:
     seed: int
 
 NORM_CLIP = 5.0  # normalised inputs are clipped to [-5, 5], as the paper's code did
+
+
+@contextmanager
+def one_torch_thread():
+    """torch on one thread while playing, as the evaluation workers run (results never depend on it; two threads
+    on two busy cores were ~10x slower), restoring the caller's setting afterwards."""
+    before = torch.get_num_threads()
+    torch.set_num_threads(1)
+    try:
+        yield
+    finally:
+        torch.set_num_threads(before)
 
 
 class EpisodeRunner:

@@ -44,11 +44,23 @@ def mlp_small(input_shape=(11,), n_outputs=2, output="continuous", init="scaled"
     return mlp(input_shape, n_outputs, output, init, hidden=(32, 32), name="mlp-small")
 
 
+def conv_small(input_shape=(84, 84, 4), n_outputs=2, output="continuous", init="scaled") -> Architecture:
+    """A small conv net (16x8x8/4, 32x4x4/2, 64 ReLU): the Image Hard Maze at a 2-core scale (~178k parameters)."""
+    layers = (
+        Layer("conv", 16, "relu", kernel=8, stride=4, padding="valid"),
+        Layer("conv", 32, "relu", kernel=4, stride=2, padding="valid"),
+        Layer("dense", 64, "relu"),
+        Layer("dense", n_outputs, "linear"),
+    )
+    return Architecture("conv-small", tuple(input_shape), layers, output=output, init=init)
+
+
 ARCHITECTURES = {
     "atari-large": atari_large,
     "nature-dqn": nature_dqn,
     "mlp": mlp,
     "mlp-small": mlp_small,
+    "conv-small": conv_small,
 }
 
 
