@@ -92,3 +92,19 @@ def test_ns_on_atari_is_one_clear_line(tmp_path, noise_cache):
                                  str(1 << 22), "--cache-dir", str(noise_cache), "--out", str(tmp_path / "x")])
     assert r.exit_code == 2
     assert r.output.strip().splitlines() == [r.output.strip()] and "behaviour characteristic" in r.output
+
+
+def test_derived_seed_run_resumes_exactly_and_writes_small_genomes(tmp_path, noise_cache):
+    ga = NS.replace(algo="ga", seed_mode="derived", generations=4)
+    whole, part = tmp_path / "whole", tmp_path / "part"
+    train(whole, ga, cache_dir=noise_cache)
+    train(part, ga.replace(generations=2), cache_dir=noise_cache)
+    list(run_mod.train(run_mod.resume(part, generations=4, options=RunOptions(workers=1, slots=8),
+                                      cache_dir=noise_cache)))
+    assert timing_free(part) == timing_free(whole)
+    for f in ("elite.dga", "best.dga"):
+        assert (part / f).read_bytes() == (whole / f).read_bytes()
+    pop = dga.read(whole / "checkpoint.dga")
+    assert all(g.children is not None for g in pop.genomes)
+    elite = dga.read_genome(whole / "elite.dga").genome
+    assert elite.children is not None and len(elite.children) == len(elite)

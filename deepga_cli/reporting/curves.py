@@ -156,7 +156,8 @@ def curves_figure(runs: list[RunData], metric: str = "elite_score", title: str |
     for ax in list(axes.flat)[len(games):]:
         ax.set_visible(False)
     what = METRIC_LABELS.get(metric, metric)
-    fig.suptitle(title or f"median {what} over runs, 95% bootstrap band", fontsize="medium" if not title else "large")
+    default = f"median {what} over runs,\n95% bootstrap band" if ncols == 1 else f"median {what} over runs, 95% bootstrap band"
+    fig.suptitle(title or default, fontsize="medium" if not title else "large")
     return fig
 
 
