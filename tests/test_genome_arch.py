@@ -8,13 +8,16 @@ from deepga_cli.errors import DgaArchitectureError
 from deepga_cli.genome.arch import Architecture, Layer, conv_out, same_pads
 from deepga_cli.policies.registry import ARCHITECTURES, atari_large, mlp, nature_dqn
 
-PRESET_INPUTS = {"atari-large": (84, 84, 4), "nature-dqn": (84, 84, 4), "mlp": (376,)}
+PRESET_INPUTS = {"atari-large": (84, 84, 4), "nature-dqn": (84, 84, 4), "mlp": (376,), "mlp-small": (11,), "conv-small": (84, 84, 4)}
 
 
 def test_paper_parameter_counts():
     assert atari_large(n_outputs=18).n_params == 4_052_658  # published_genomes.md
     assert nature_dqn(n_outputs=18).n_params == 1_693_362  # the usual Nature DQN count
     assert mlp((376,), 17).n_params == 166_673  # Humanoid: 376 -> 256 -> 256 -> 17
+    assert mlp((348,), 17).n_params == 159_505  # Humanoid-v5: 348 inputs
+    assert ARCHITECTURES["mlp-small"]().n_params == 1_506  # sensor Hard Maze: 11 -> 32 -> 32 -> 2
+    assert ARCHITECTURES["conv-small"]().n_params == 178_418  # Image Hard Maze at a 2-core scale
 
 
 @pytest.mark.parametrize("actions", [3, 4, 6, 9, 18])

@@ -146,8 +146,12 @@ def test_object_store_table_gives_the_same_outcomes(cluster, phases):
     setup, ph = phases
     ev = rev.RayEvaluator(setup, cluster.address, table_mode="object-store")
     try:
-        assert len(set(ev.nodes())) == 2
         _replay(ev, ph[:2])
+        for _ in range(20):  # under load the second node's actor may still be starting: it joins a later call
+            if len(set(ev.nodes())) == 2:
+                break
+            _replay(ev, ph[:1])
+        assert len(set(ev.nodes())) == 2
     finally:
         ev.close()
 
