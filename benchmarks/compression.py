@@ -6,8 +6,8 @@ parameters, 16.2 MB. Compared, for genomes of 1,000 mutations on the paper's
 table (250,000,000 floats, so 28-bit seeds):
 
 - what a run writes (`dga.write`: plain header, provenance in `meta`),
-- `dga.compress` with 28-bit seeds (with and without `meta`),
-- `dga.compress` of a derived genome (child indices, Rice-coded), next to
+- `compact.compress` with 28-bit seeds (with and without `meta`),
+- `compact.compress` of a derived genome (child indices, Rice-coded), next to
   the fixed-width code (every index at the width of the largest) it replaced.
 
 The child indices are drawn like a GA with N = 1,000 and T = 20 makes them: a
@@ -33,7 +33,7 @@ except ImportError:  # run from a checkout without the package installed
 
 import numpy as np  # noqa: E402
 
-from deepga_cli.genome import derived, dga  # noqa: E402
+from deepga_cli.genome import compact, derived, dga  # noqa: E402
 from deepga_cli.genome.encoding import rice_best_k, rice_bits  # noqa: E402
 from deepga_cli.genome.genome import Genome  # noqa: E402
 from deepga_cli.genome.noise import GENERATOR, NoiseIdentity, NoiseSpec, NoiseTable  # noqa: E402
@@ -94,8 +94,8 @@ def main(argv=None) -> int:
         print(f"plain genome, sigma {'schedule (' + str(runs) + ' runs)' if schedule else 'constant 0.002'}:")
         row("dga.write (what a run writes)", len(dga.dumps_genome(gf)), weights)
         row("dga.write, header deflated without D1", len(dga.dumps_genome(gf, deflate=True)), weights)
-        row("compress, 28-bit seeds, meta kept", len(dga.compress(gf)), weights)
-        row("compress, 28-bit seeds, --strip-meta", len(dga.compress(gf, strip_meta=True)), weights)
+        row("compress, 28-bit seeds, meta kept", len(compact.compress(gf)), weights)
+        row("compress, 28-bit seeds, --strip-meta", len(compact.compress(gf, strip_meta=True)), weights)
     children = child_indices(rng, n, args.population, args.parents, args.elite_share)
     d = Genome.derived_root(init)
     for j, s in zip(children, sigmas_of(n, False)):
@@ -107,8 +107,8 @@ def main(argv=None) -> int:
           f" median {int(np.median(children))}, max {max(children):,}; Rice K = {k}: {rice_bits(children, k) / n:.2f}"
           f" bits per mutation (fixed width: {width})")
     row("dga.write (what a run writes)", len(dga.dumps_genome(gf)), weights)
-    row("compress, meta kept", len(dga.compress(gf)), weights)
-    smallest = len(dga.compress(gf, strip_meta=True))
+    row("compress, meta kept", len(compact.compress(gf)), weights)
+    smallest = len(compact.compress(gf, strip_meta=True))
     row("compress, --strip-meta", smallest, weights)
     fixed = smallest - -(-rice_bits(children, k) // 8) + -(-n * width // 8)
     row(f"same, fixed {width}-bit indices (not the format)", fixed, weights)
@@ -122,7 +122,7 @@ def main(argv=None) -> int:
         p = Genome(d.init, d.offsets, d.sigmas)
         for g in (d, p):
             small_gf = dga.GenomeFile(g, table.identity, small, ENV, meta=META)
-            sha = dga.check_lossless(small_gf, dga.compress(small_gf, strip_meta=True), table)
+            sha = compact.check_lossless(small_gf, compact.compress(small_gf, strip_meta=True), table)
             print(f"verified ({'derived' if g.children is not None else 'plain'}, 200 mutations, 2^20 table): {sha[:16]}")
     return 0
 

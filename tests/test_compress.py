@@ -1,4 +1,4 @@
-"""Derived genomes, the Rice code and `dga.compress` (formats/dga.md: Derived genomes, Compact form)."""
+"""Derived genomes, the Rice code and `compact.compress` (formats/dga.md: Derived genomes, Compact form)."""
 
 from __future__ import annotations
 
@@ -13,7 +13,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from deepga_cli import errors
-from deepga_cli.genome import derived, dga, encoding
+from deepga_cli.genome import compact, derived, dga, encoding
 from deepga_cli.genome.decode import decode
 from deepga_cli.genome.genome import Genome
 from deepga_cli.genome.noise import GENERATOR, NoiseIdentity, NoiseSpec, NoiseTable
@@ -138,20 +138,20 @@ def genome_files(draw, table_length: int = 1 << 22):
 @SLOW
 @given(genome_files(), st.booleans())
 def test_compress_round_trips_every_valid_genome(gf, strip_meta):
-    data = dga.compress(gf, strip_meta)
+    data = compact.compress(gf, strip_meta)
     back = dga.loads(data)
     assert back.genome == gf.genome and back.genome.children == gf.genome.children
     assert (back.noise, back.arch, back.env) == (gf.noise, gf.arch, gf.env)
     assert back.meta == ({} if strip_meta else gf.meta)
     assert (back.obs_mean is None) == (gf.obs_mean is None)
     assert len(data) <= len(dga.dumps_genome(gf))
-    assert dga.compress(back, strip_meta) == data  # canonical: compressing twice changes nothing
+    assert compact.compress(back, strip_meta) == data  # canonical: compressing twice changes nothing
 
 
 def test_check_lossless_on_a_table(table):
     for g in (Genome(5, (1, 2, 3), (0.002, 0.005, 0.002)), derive(5, (0, 9, 300), len(table) - ARCH.n_params + 1)):
         gf = dga.GenomeFile(g, table.identity, ARCH, ENV, meta={"run_id": "x"})
-        sha = dga.check_lossless(gf, dga.compress(gf, strip_meta=True), table)
+        sha = compact.check_lossless(gf, compact.compress(gf, strip_meta=True), table)
         theta = decode(g, ARCH, table)
         assert sha == hashlib.sha256(theta.astype("<f4").tobytes()).hexdigest()
 
@@ -160,16 +160,16 @@ def test_check_lossless_refuses_another_table_and_another_genome(table, tmp_path
     gf = dga.GenomeFile(Genome(5, (1,), (0.002,)), table.identity, ARCH, ENV)
     other = NoiseTable.open(NoiseSpec(length=5000), cache_dir=tmp_path)
     with pytest.raises(errors.NoiseTableMismatchError):
-        dga.check_lossless(gf, dga.compress(gf), other)
-    wrong = dga.compress(dga.GenomeFile(Genome(5, (2,), (0.002,)), table.identity, ARCH, ENV))
+        compact.check_lossless(gf, compact.compress(gf), other)
+    wrong = compact.compress(dga.GenomeFile(Genome(5, (2,), (0.002,)), table.identity, ARCH, ENV))
     with pytest.raises(errors.DgaError, match="this is a bug in deepga"):
-        dga.check_lossless(gf, wrong, table)
+        compact.check_lossless(gf, wrong, table)
 
 
 def test_compress_uses_the_minimal_seed_width_and_d1():
     noise = NoiseIdentity(GENERATOR, 123, 250_000_000, "a" * 64)
     gf = dga.GenomeFile(Genome(5, (1, 2**20 - 1), (0.002, 0.002)), noise, ARCH, ENV)
-    data = dga.compress(gf)
+    data = compact.compress(gf)
     assert data[11] == 1 and encoding.stream_dictionary(data[16:]) == encoding.D1_ID
     assert dga.loads(data).genome == gf.genome  # reads back: the reader supplies D1
     assert b'"bits:20"' in encoding.canonical_json(_header(data))
@@ -211,8 +211,8 @@ def test_ratio_targets_for_atari_large_after_1000_generations():
     assert max(children) > 1000  # a long-lived parent's index: what fixed-width codes pay for
     for g, target in ((plain, 4_000), (derive(plain.init, children, modulus), 10_000)):
         gf = dga.GenomeFile(g, bench.PAPER, arch, bench.ENV, meta=bench.META)
-        assert weights / len(dga.compress(gf)) >= target
-        assert weights / len(dga.compress(gf, strip_meta=True)) >= target
+        assert weights / len(compact.compress(gf)) >= target
+        assert weights / len(compact.compress(gf, strip_meta=True)) >= target
 
 
 def test_population_keeps_child_indices_for_resume():

@@ -25,9 +25,9 @@ from deepga_cli.engine import run as run_mod  # noqa: E402
 from deepga_cli.engine.config import RunOptions, TrainConfig  # noqa: E402
 from deepga_cli.engine.evaluator import InlineEvaluator, WorkerSetup  # noqa: E402
 from deepga_cli.errors import ClusterError, DependencyMissingError  # noqa: E402
-from deepga_cli.genome import dga  # noqa: E402
 from deepga_cli.genome.arch import Architecture  # noqa: E402
 from deepga_cli.genome.noise import NoiseIdentity  # noqa: E402
+from runfiles import files, timing_free  # noqa: E402
 
 TINY = TrainConfig(
     env="Frostbite", arch="nature-dqn", population=6, truncation=3, sigma=0.01, elite_candidates=3,
@@ -97,18 +97,8 @@ def _replay(ev, phases) -> None:
         assert ev.evaluate(tasks, parents) == outcomes
 
 
-def _timing_free(folder: Path) -> list[dict]:
-    recs = [json.loads(line) for line in (folder / "log.jsonl").read_text().splitlines()]
-    return [{k: v for k, v in r.items() if k not in run_mod.TIMING_KEYS} for r in recs]
 
 
-def _files(folder: Path) -> dict:
-    out = {f: (folder / f).read_bytes() for f in ("elite.dga", "best.dga")}
-    pop = dga.read(folder / "checkpoint.dga")
-    state = dict(pop.state, wall_s=None)
-    state["last_record"] = {k: v for k, v in state["last_record"].items() if k not in run_mod.TIMING_KEYS}
-    out["checkpoint"] = (pop.genomes, state)
-    return out
 
 
 # Tests with an evaluator of their own come first: the shared one below holds both CPUs until the module ends.
@@ -226,8 +216,8 @@ def test_training_on_ray_writes_the_same_run(shared, tmp_path, noise_cache, monk
     on_ray = tmp_path / "ray"
     records = list(run_mod.train(run_mod.start(on_ray, TINY, OPTIONS, cache_dir=noise_cache)))
     assert len(records) == 2
-    assert _timing_free(on_ray) == _timing_free(local)
-    assert _files(on_ray) == _files(local)
+    assert timing_free(on_ray) == timing_free(local)
+    assert files(on_ray) == files(local)
 
 
 def test_lost_node_costs_time_and_a_new_node_is_used(cluster, shared, phases, monkeypatch):
@@ -274,4 +264,4 @@ def test_cli_train_and_resume_take_ray(shared, cluster, tmp_path, noise_cache, m
                                  "--cache-dir", str(noise_cache), "--ray", cluster.address])
     assert r.exit_code == 0, r.output
     assert seen == [cluster.address, cluster.address]
-    assert _files(out) == _files(local)
+    assert files(out) == files(local)

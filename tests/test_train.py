@@ -20,6 +20,7 @@ from deepga_cli.engine import run as run_mod
 from deepga_cli.engine.config import RunOptions, TrainConfig
 from deepga_cli.errors import CheckpointWriteError, ConfigError, RunFolderError, UnknownNameError
 from deepga_cli.genome import dga
+from runfiles import files, timing_free
 
 TINY = TrainConfig(
     env="Frostbite", arch="nature-dqn", population=6, truncation=3, sigma=0.01, elite_candidates=3,
@@ -28,19 +29,8 @@ TINY = TrainConfig(
 REPO = Path(__file__).resolve().parents[1]
 
 
-def timing_free(folder: Path) -> list[dict]:
-    recs = [json.loads(line) for line in (folder / "log.jsonl").read_text().splitlines()]
-    return [{k: v for k, v in r.items() if k not in run_mod.TIMING_KEYS} for r in recs]
 
 
-def files(folder: Path) -> dict:
-    """The elites' exact bytes, and the checkpoint's genomes and state less its wall-clock fields."""
-    out = {f: (folder / f).read_bytes() for f in ("elite.dga", "best.dga")}
-    pop = dga.read(folder / "checkpoint.dga")
-    state = dict(pop.state, wall_s=None)
-    state["last_record"] = {k: v for k, v in state["last_record"].items() if k not in run_mod.TIMING_KEYS}
-    out["checkpoint"] = (pop.genomes, state)
-    return out
 
 
 def train(folder, config=TINY, workers=1, cache_dir=None, **kw):

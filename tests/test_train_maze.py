@@ -12,6 +12,7 @@ from deepga_cli.cli.main import cli
 from deepga_cli.engine import run as run_mod
 from deepga_cli.engine.config import RunOptions, TrainConfig
 from deepga_cli.genome import dga
+from runfiles import timing_free
 
 NS = TrainConfig(env="HardMaze", algo="ns", arch="mlp-small", population=20, truncation=4, sigma=0.05,
                  elite_candidates=1, elite_episodes=0, frames=10**9, generations=6, max_episode_frames=400,
@@ -22,9 +23,6 @@ def train(folder, config, workers=1, cache_dir=None):
     return list(run_mod.train(run_mod.start(folder, config, RunOptions(workers=workers, slots=8), cache_dir=cache_dir)))
 
 
-def timing_free(folder):
-    recs = [json.loads(line) for line in (folder / "log.jsonl").read_text().splitlines()]
-    return [{k: v for k, v in r.items() if k not in run_mod.TIMING_KEYS} for r in recs]
 
 
 @pytest.fixture(scope="module")

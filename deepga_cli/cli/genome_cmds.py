@@ -9,7 +9,7 @@ from pathlib import Path
 import click
 
 from deepga_cli.cli.common import build_progress, console, noise_options, open_table, print_json
-from deepga_cli.genome import dga, export
+from deepga_cli.genome import compact, dga, export
 from deepga_cli.genome.atomic import write_atomic
 from deepga_cli.genome.decode import decode
 from deepga_cli.genome.genome import sigma_runs
@@ -131,8 +131,8 @@ def compress_cmd(genome, output, strip_meta, cache_dir, noise_file, as_json, qui
     data = genome.read_bytes()
     gf = dga.expect_genome(dga.loads(data, str(genome)), str(genome))
     table = open_table(gf.noise, cache_dir, noise_file, con)
-    out = dga.compress(gf, strip_meta)
-    sha = dga.check_lossless(gf, out, table)
+    out = compact.compress(gf, strip_meta)
+    sha = compact.check_lossless(gf, out, table)
     write_atomic(output, out)
     weights = 4 * gf.arch.n_params
     s = {"input": str(genome), "output": str(output), "input_bytes": len(data), "output_bytes": len(out),

@@ -16,7 +16,7 @@ import hashlib
 import json
 import math
 import struct
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -39,7 +39,6 @@ from deepga_cli.errors import (
 from deepga_cli.genome import derived
 from deepga_cli.genome.arch import Architecture
 from deepga_cli.genome.atomic import write_atomic
-from deepga_cli.genome.decode import decode
 from deepga_cli.genome.encoding import (
     canonical_json,
     deflate as deflate_bytes,
@@ -53,7 +52,7 @@ from deepga_cli.genome.encoding import (
     unpack_bits,
 )
 from deepga_cli.genome.genome import Genome, f32, sigma_runs
-from deepga_cli.genome.noise import NoiseIdentity, NoiseTable
+from deepga_cli.genome.noise import NoiseIdentity
 
 MAGIC = b"\x89DGA\r\n\x1a\n"
 VERSION = 1
@@ -177,54 +176,6 @@ def dumps_genome(gf: GenomeFile, deflate: bool = False, seed_dtype: str | None =
     header["sigmas"] = [[c, sigma_json(s)] for c, s in sigma_runs(g.sigmas)]
     header["arrays"] = arrays
     return _assemble(KIND_GENOME, header, body, deflate, dictionary)
-
-
-def compress(gf: GenomeFile, strip_meta: bool = False) -> bytes:
-    """The smallest lossless encoding of `gf` (formats/dga.md, Compact form).
-
-    Args:
-        gf: the genome file to re-encode.
-        strip_meta: drop the optional provenance (`meta`); decoding never needs it.
-
-    Returns:
-        The bytes of a genome file that reads back to the same genome, table,
-        architecture, environment and observation statistics: seeds at the
-        bit width of the largest one (derived genomes: child indices), the
-        header deflated with the preset dictionary D1.
-    """
-    if strip_meta:
-        gf = replace(gf, meta={})
-    g = gf.genome
-    largest = g.init if g.children is not None else g.max_offset()
-    return dumps_genome(gf, seed_dtype=f"bits:{max(1, largest.bit_length())}", dictionary=True)
-
-
-def check_lossless(original: GenomeFile, data: bytes, table: NoiseTable) -> str:
-    """The params SHA-256 that `original` and the file `data` both decode to on `table`.
-
-    Raises NoiseTableMismatchError unless `table` is the one `original` names,
-    and DgaError if `data` reads back to anything else (a bug: please report it).
-    """
-    table.require(original.noise)
-    back = expect_genome(loads(data))
-    same = (back.genome == original.genome and back.noise == original.noise and back.arch == original.arch
-            and back.env == original.env and _same_array(back.obs_mean, original.obs_mean)
-            and _same_array(back.obs_std, original.obs_std))
-    if same:
-        before, after = (_params_sha256(decode(f.genome, f.arch, table)) for f in (original, back))
-    if not same or before != after:
-        raise DgaError("the compressed file does not read back to the same genome and weights;"
-                       " this is a bug in deepga, please report it (nothing was written)")
-    return before
-
-
-def _params_sha256(theta: np.ndarray) -> str:
-    """`export.params_sha256` (which imports this module): SHA-256 of the little-endian float32 weights."""
-    return hashlib.sha256(np.ascontiguousarray(theta, dtype="<f4").tobytes()).hexdigest()
-
-
-def _same_array(a, b) -> bool:
-    return (a is None and b is None) or (a is not None and b is not None and np.array_equal(a, b))
 
 
 def population_nodes(genomes) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:

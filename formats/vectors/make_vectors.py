@@ -30,7 +30,7 @@ except ImportError:  # run from a checkout without the package installed
 
 import numpy as np  # noqa: E402
 
-from deepga_cli.genome import derived, dga  # noqa: E402
+from deepga_cli.genome import compact, derived, dga  # noqa: E402
 from deepga_cli.genome.decode import decode  # noqa: E402
 from deepga_cli.genome.export import params_sha256  # noqa: E402
 from deepga_cli.genome.genome import Genome  # noqa: E402
@@ -62,7 +62,7 @@ def _derived(init: int, children, sigmas, modulus: int) -> Genome:
 def files(noise: NoiseIdentity) -> dict[str, tuple[object, dict]]:
     """Each golden file's name -> (GenomeFile or PopulationFile, writer options).
 
-    The option ``compress`` (with ``strip_meta``) writes with `dga.compress`
+    The option ``compress`` (with ``strip_meta``) writes with `compact.compress`
     instead of `dga.dumps_genome`.
     """
     init = 4_194_301
@@ -143,7 +143,7 @@ def build_bytes(noise: NoiseIdentity) -> dict[str, bytes]:
     out = {}
     for name, (obj, kw) in files(noise).items():
         if kw.get("compress"):
-            out[name] = dga.compress(obj, strip_meta=kw.get("strip_meta", False))
+            out[name] = compact.compress(obj, strip_meta=kw.get("strip_meta", False))
         elif isinstance(obj, dga.GenomeFile):
             out[name] = dga.dumps_genome(obj, **kw)
         else:
