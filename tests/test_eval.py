@@ -23,6 +23,7 @@ from deepga_cli.genome import dga
 from deepga_cli.genome.genome import Genome
 from deepga_cli.genome.noise import NoiseSpec, NoiseTable
 from deepga_cli.policies.registry import nature_dqn
+from helpers import assert_one_error_line
 
 EPISODES, CAP = 4, 1200  # init 12345 scores 60, 50, 50, 50 over ~1,150 frames: scores and lengths differ
 
@@ -56,16 +57,6 @@ def eval_json(noise_cache, path, *extra):
 def reference(files, noise_cache):
     """The genome's scores through the CLI: the numbers every other way of playing must give."""
     return eval_json(noise_cache, files[0] / "g.dga")
-
-
-def assert_one_error_line(result, *fragments):
-    assert result.exit_code != 0, result.output
-    lines = result.stderr.splitlines()
-    assert len(lines) == 1, result.stderr
-    assert lines[0].startswith("deepga: error: "), lines[0]
-    assert "Traceback" not in result.output
-    for f in fragments:
-        assert f in lines[0], (f, lines[0])
 
 
 def test_json_keys_and_scores_that_differ(reference):

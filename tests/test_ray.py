@@ -27,7 +27,7 @@ from deepga_cli.engine.evaluator import InlineEvaluator, WorkerSetup  # noqa: E4
 from deepga_cli.errors import ClusterError, DependencyMissingError  # noqa: E402
 from deepga_cli.genome.arch import Architecture  # noqa: E402
 from deepga_cli.genome.noise import NoiseIdentity  # noqa: E402
-from runfiles import files, timing_free  # noqa: E402
+from helpers import files, timing_free  # noqa: E402
 
 TINY = TrainConfig(
     env="Frostbite", arch="nature-dqn", population=6, truncation=3, sigma=0.01, elite_candidates=3,

@@ -15,6 +15,7 @@ from deepga_cli.cli.main import DeepgaGroup
 from deepga_cli.cli.report_cmds import COMMANDS
 from deepga_cli.reporting import curves, maze_plot, tables
 from deepga_cli.reporting.runs import final_score, load_run, load_runs
+from helpers import assert_one_error_line
 
 # A group of only these commands, with the real group's error handling (the lead registers them in main.py).
 cli = DeepgaGroup("deepga")
@@ -77,16 +78,6 @@ def two_games(tmp_path):
     for s, v in enumerate((-4000.0, -3000.0, -3500.0)):
         make_run(r, f"sk-rs-{s}", env_id="ALE/Skiing", algo="rs", seed=s, eval_mean=v)
     return sorted(r.iterdir())
-
-
-def assert_one_error_line(result, *fragments):
-    assert result.exit_code != 0, result.output
-    lines = result.stderr.splitlines()
-    assert len(lines) == 1, result.stderr
-    assert lines[0].startswith("deepga: error: "), lines[0]
-    assert "Traceback" not in result.output
-    for f in fragments:
-        assert f in lines[0], (f, lines[0])
 
 
 # --- curves ---------------------------------------------------------------------------

@@ -20,7 +20,7 @@ from deepga_cli.engine import run as run_mod
 from deepga_cli.engine.config import RunOptions, TrainConfig
 from deepga_cli.errors import CheckpointWriteError, ConfigError, RunFolderError, UnknownNameError
 from deepga_cli.genome import dga
-from runfiles import files, timing_free
+from helpers import files, timing_free
 
 TINY = TrainConfig(
     env="Frostbite", arch="nature-dqn", population=6, truncation=3, sigma=0.01, elite_candidates=3,

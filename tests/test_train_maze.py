@@ -12,7 +12,7 @@ from deepga_cli.cli.main import cli
 from deepga_cli.engine import run as run_mod
 from deepga_cli.engine.config import RunOptions, TrainConfig
 from deepga_cli.genome import dga
-from runfiles import timing_free
+from helpers import timing_free
 
 NS = TrainConfig(env="HardMaze", algo="ns", arch="mlp-small", population=20, truncation=4, sigma=0.05,
                  elite_candidates=1, elite_episodes=0, frames=10**9, generations=6, max_episode_frames=400,

@@ -115,7 +115,7 @@ class Strategy:
 
     def select(self, elite: Genome) -> list[Genome]:
         """The next parents: the elite plus the best T-1 others by fitness (SI Algorithm 1)."""
-        order = self._order()
+        order = self._order_by_reward()
         others = [int(i) for i in order if self._population[i] != elite][: self.config.truncation - 1]
         in_pop = [i for i, x in enumerate(self._population) if x == elite]
         self._parent_index = [in_pop[0] if in_pop else -1] + others
@@ -176,7 +176,6 @@ class Strategy:
         """Population indices by reward, best first; ties keep population order."""
         return np.argsort(-self._fitness, kind="stable")
 
-    _order = _order_by_reward  # the GA selects parents by reward too
 
     def _finish(self, elite: Genome, score: float, candidate_means: list[float], frames: int, elite_bc) -> dict:
         g = self.generation + 1

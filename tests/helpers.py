@@ -1,4 +1,4 @@
-"""What two runs of the same config must share: logs less their timing fields, elites' bytes, checkpoint content."""
+"""Helpers several test modules share: comparing two run folders, and checking a one-line CLI error."""
 
 from __future__ import annotations
 
@@ -24,3 +24,14 @@ def files(folder: Path) -> dict:
     state["last_record"] = {k: v for k, v in state["last_record"].items() if k not in run_mod.TIMING_KEYS}
     out["checkpoint"] = (pop.genomes, state)
     return out
+
+
+def assert_one_error_line(result, *fragments):
+    """A click result that failed with exactly one `deepga: error:` line naming `fragments`, and no traceback."""
+    assert result.exit_code != 0, result.output
+    lines = result.stderr.splitlines()
+    assert len(lines) == 1, result.stderr
+    assert lines[0].startswith("deepga: error: "), lines[0]
+    assert "Traceback" not in result.output
+    for f in fragments:
+        assert f in lines[0], (f, lines[0])
