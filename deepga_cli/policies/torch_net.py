@@ -161,15 +161,22 @@ class BatchedPolicy:
             # whatever else is in play, so an episode never depends on its neighbours (DESIGN.md inv. 2).
             return self.forward(weights.expand(2, -1), x.expand(2, *x.shape[1:]))[:1]
         x = x.reshape(K * M, *x.shape[2:])
+        rows = M  # observations per individual in the dense layers
         for step in self._steps:
             w = weights[:, step.w_off : step.w_off + step.w_size]
             b = weights[:, step.b_off : step.b_off + step.units].unsqueeze(1)  # (K, 1, out)
             if step.kind == "conv":
                 x = _conv(x, w, b, step, K)
             else:
-                x = torch.baddbmm(b, x.reshape(K, M, -1), w.view(K, *step.w_shape))
+                x = x.reshape(K, rows, -1)
+                if rows == 1:
+                    # One row per matrix takes torch's matrix-vector path: other bits than the same row among
+                    # several. Two rows (a copy) cost the same weight read and make every observation's
+                    # outputs independent of how many observations of its individual share the call.
+                    rows, x = 2, x.expand(K, 2, x.shape[2]).contiguous()
+                x = torch.baddbmm(b, x, w.view(K, *step.w_shape))
             x = _ACTS[step.act](x)
-        return x.reshape(K, M, self.n_outputs)
+        return x[:, :M].reshape(K, M, self.n_outputs)
 
     __call__ = forward
 
