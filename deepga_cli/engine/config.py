@@ -82,6 +82,7 @@ class RunOptions:
     slots: int = 16  # episodes played at once per worker (vector env slots)
     device: str = "cpu"  # where forward passes run ("cpu" or "cuda")
     ray: str | None = None  # Ray cluster address ("auto" or HOST:PORT); None: this machine's processes
+    group: int = 8  # at most this many episodes of one genome share a weight row and its forward (1: never)
 
 
 def _check(ok: bool, message: str) -> None:

@@ -71,17 +71,17 @@ class WorkerSetup:
     """Everything a worker needs to build its runner (picklable: names and seeds, no weights)."""
 
     def __init__(self, env_spec, arch: Architecture, noise_path: str, noise: NoiseIdentity, n_slots: int,
-                 max_frames: int, device: str = "cpu", obs_norm=None):
+                 max_frames: int, device: str = "cpu", obs_norm=None, group: int = 8):
         self.env_spec, self.arch_json, self.noise_path = env_spec, arch.to_json(), noise_path
         self.noise_json, self.n_slots, self.max_frames = noise.to_json(), n_slots, max_frames
-        self.device, self.obs_norm = device, obs_norm
+        self.device, self.obs_norm, self.group = device, obs_norm, group
 
     def runner(self, table: NoiseTable | None = None) -> EpisodeRunner:
         if table is None:
             table = NoiseTable.open_file(self.noise_path)
             table.require(NoiseIdentity.from_json(self.noise_json), "run")
         return EpisodeRunner(self.env_spec, Architecture.from_json(self.arch_json), table, self.n_slots,
-                             self.max_frames, self.device, self.obs_norm)
+                             self.max_frames, self.device, self.obs_norm, self.group)
 
 
 class InlineEvaluator:
@@ -110,7 +110,8 @@ def _worker_main(wid: int, setup: WorkerSetup, ctrl, tasks_q, results_q) -> None
             msg = ctrl.get()
             if msg is None:
                 break
-            parents = [decode_wire(m, []) for m in msg]
+            wire_parents, first = msg
+            parents = [decode_wire(m, []) for m in wire_parents]
             runner.set_parents(parents)
 
             def more():
@@ -120,12 +121,12 @@ def _worker_main(wid: int, setup: WorkerSetup, ctrl, tasks_q, results_q) -> None
                 return [Episode(k, decode_wire(g, parents), s) for k, g, s in chunk]
 
             buf = []
-            for item in runner.run([], more):
+            for item in runner.run([Episode(k, decode_wire(g, parents), s) for k, g, s in first], more):
                 buf.append(item)
                 if len(buf) >= 16:
-                    results_q.put(("r", buf))
+                    results_q.put(("r", wid, buf))
                     buf = []
-            results_q.put(("r", buf))
+            results_q.put(("r", wid, buf))
             results_q.put(("done", wid))
         runner.close()
     except BaseException as e:  # report, don't hang the driver
@@ -137,7 +138,8 @@ class ProcessEvaluator:
 
     def __init__(self, setup: WorkerSetup, n_workers: int, chunk: int | None = None):
         ctx = mp.get_context("spawn")
-        self.n = n_workers
+        self.n, self.n_slots = n_workers, setup.n_slots
+        self.played = [0] * n_workers  # episodes each worker has played (load balance)
         self.chunk = chunk or max(1, setup.n_slots // 2)
         self.tasks_q = ctx.Queue()
         self.results_q = ctx.Queue()
@@ -173,9 +175,15 @@ class ProcessEvaluator:
     def evaluate(self, tasks: list[Task], parents: list[Genome]) -> list[Outcome]:
         index = {g: i for i, g in enumerate(parents)}
         wire_parents = [encode(g, {}) for g in parents]
-        for c in self.ctrls:
-            c.put(wire_parents)
         items = [(k, encode(g, index), s) for k, g, s in _episodes(tasks)]
+        # Each worker starts with an equal contiguous share of the first slots' worth of work (a greedy pull
+        # would let the first worker fill all its slots from a small phase, e.g. elite re-evaluation, while
+        # the others idle); the rest is pulled in chunks by whichever worker has a free slot.
+        first = min(len(items), self.n * self.n_slots)
+        share = -(-first // self.n)
+        for w, c in enumerate(self.ctrls):
+            c.put((wire_parents, items[w * share : min((w + 1) * share, first)]))
+        items = items[first:]
         for i in range(0, len(items), self.chunk):
             self.tasks_q.put(items[i : i + self.chunk])
         for _ in range(self.n):
@@ -184,7 +192,8 @@ class ProcessEvaluator:
         while done < self.n:
             msg = self._get()
             if msg[0] == "r":
-                for item in msg[1]:
+                self.played[msg[1]] += len(msg[2])
+                for item in msg[2]:
                     results[item[0]] = item[1:]
             elif msg[0] == "done":
                 done += 1

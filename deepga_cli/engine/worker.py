@@ -19,6 +19,7 @@ import numpy as np
 import torch
 
 from deepga_cli.envs import make_slots
+from deepga_cli.errors import ConfigError
 from deepga_cli.genome.arch import Architecture
 from deepga_cli.genome.decode import ParentCache
 from deepga_cli.genome.genome import Genome
@@ -33,6 +34,13 @@ class Episode:
     key: object  # e.g. (task index, episode index)
     genome: Genome | np.ndarray  # a genome, or fixed float32 weights (`deepga eval net.h5`)
     seed: int
+
+def check_device(device: str) -> None:
+    """A ConfigError unless torch can run forward passes on `device` ("cpu" always can)."""
+    if device != "cpu" and not torch.cuda.is_available():
+        raise ConfigError(f"--device {device} needs a CUDA GPU and a CUDA build of torch, but torch "
+                          f"{torch.__version__} sees none; use --device cpu")
+
 
 NORM_CLIP = 5.0  # normalised inputs are clipped to [-5, 5], as the paper's code did
 
@@ -49,21 +57,167 @@ def one_torch_thread():
         torch.set_num_threads(before)
 
 
+def _identity(genome):
+    """What makes two episodes' genomes the same individual: the genome itself, or the very weight array."""
+    return ("weights", id(genome)) if isinstance(genome, np.ndarray) else genome
+
+
+def _same(a, b) -> bool:
+    return a is b or (type(a) is type(b) and a == b)
+
+
+class _Lane:
+    """Env slots and the weight rows of the individuals playing in them: one forward and one env step per turn.
+
+    A weight row is one individual in play, with up to `group` env slots:
+    episodes of the same genome (elite re-evaluation, a fitness averaged over
+    episodes, `deepga eval`) share a row, so one forward reads its weights
+    once for all of them. A forward covers all rows with M = the largest
+    row's slot count (a smaller row repeats one of its observations; those
+    outputs are dropped); `BatchedPolicy.shared_rows` guarantees an
+    observation gets the same bits whatever M, so grouping never changes an
+    outcome. Rows stay compact: the individuals in play own rows ``[0, k)``; a
+    finished individual's row is refilled by the last row (one copy per
+    individual, not per step).
+    """
+
+    def __init__(self, runner: EpisodeRunner, env_spec, n_slots: int, max_frames: int):
+        self.runner, self.n_slots = runner, n_slots
+        self.slots = make_slots(env_spec, n_slots, max_frames)
+        arch, device = runner.arch, runner.device
+        self.weights = np.zeros((n_slots, arch.n_params), dtype=np.float32)
+        self.weights_t = torch.from_numpy(self.weights) if device == "cpu" else torch.zeros(
+            n_slots, arch.n_params, device=device)
+        self.obs = np.zeros((n_slots,) + tuple(self.slots.obs_shape), dtype=self.slots.obs_dtype)
+        if arch.output == "argmax":
+            self.actions = np.zeros(n_slots, dtype=np.int64)
+        else:
+            self.actions = np.zeros((n_slots, arch.n_outputs), dtype=np.float32)
+        self.free = list(range(n_slots - 1, -1, -1))  # env slots without an episode
+        self.row_slots: list[list[int]] = []  # row -> its env slots in play
+        self.row_id: list = []  # row -> identity of its genome (to join episodes of the same genome)
+        self.key = [None] * n_slots  # env slot -> result key
+        self.ret = np.zeros(n_slots, dtype=np.float64)
+        self.frames = np.zeros(n_slots, dtype=np.int64)
+        self.grid = None  # (k, m) env slots of the forward in flight
+        self.out = None  # its outputs: a numpy array (CPU) or a pinned host tensor being filled (GPU)
+        self.ready = None  # CUDA event recorded after the outputs' copy to the host
+
+    def _load(self, row: int, genome) -> None:
+        if isinstance(genome, np.ndarray):
+            self.weights[row] = genome
+        else:
+            self.runner.cache.get(genome, out=self.weights[row])
+        if self.runner.device != "cpu":
+            self.weights_t[row].copy_(torch.from_numpy(self.weights[row]))
+
+    def _move_row(self, src: int, dst: int) -> None:
+        self.weights[dst] = self.weights[src]
+        if self.runner.device != "cpu":
+            self.weights_t[dst].copy_(self.weights_t[src])
+
+    def fill(self, pending: deque, group: int) -> None:
+        """Start episodes from `pending` in the free slots."""
+        new = []
+        while self.free and pending:
+            ep = pending.popleft()
+            slot = self.free.pop()
+            ident = _identity(ep.genome)
+            row = next((r for r in range(len(self.row_slots)) if len(self.row_slots[r]) < group
+                        and _same(self.row_id[r], ident)), None) if group > 1 else None
+            if row is None:
+                self._load(len(self.row_slots), ep.genome)
+                self.row_slots.append([slot])
+                self.row_id.append(ident)
+            else:
+                self.row_slots[row].append(slot)
+            self.key[slot] = ep.key
+            self.ret[slot] = 0.0
+            self.frames[slot] = 0
+            new.append((slot, ep.seed))
+        if new:
+            idx = np.array([s for s, _ in new], dtype=np.int64)
+            self.obs[idx] = self.slots.reset_slots(idx, np.array([s for _, s in new], dtype=np.int64))
+
+    def launch(self) -> None:
+        """Start the forward of every row (on a GPU it runs while the caller steps another lane's envs)."""
+        runner, k = self.runner, len(self.row_slots)
+        m = max(len(r) for r in self.row_slots)
+        self.grid = np.array([r + r[:1] * (m - len(r)) for r in self.row_slots], dtype=np.int64)  # (k, m) env slots
+        obs = self.obs[self.grid.reshape(-1)]
+        with torch.inference_mode():
+            if runner.device == "cpu":
+                x = runner.input(torch.from_numpy(obs)).reshape(k, m, *runner.arch.input_shape)
+                self.out = runner.policy.act(self.weights_t[:k], x).numpy()
+            else:  # nothing here waits for the GPU: pinned buffers, asynchronous copies, an event to wait on later
+                x = runner.input(torch.from_numpy(obs).pin_memory().to(runner.device, non_blocking=True))
+                out = runner.policy.act(self.weights_t[:k], x.reshape(k, m, *runner.arch.input_shape))
+                self.out = torch.empty(out.shape, dtype=out.dtype, pin_memory=True)
+                self.out.copy_(out, non_blocking=True)
+                self.ready = torch.cuda.Event()
+                self.ready.record()
+        counts = runner.counts
+        counts["forwards"] += 1
+        counts["rows"] += k
+        counts["observations"] += sum(len(r) for r in self.row_slots)
+
+    def finish(self, on_step):
+        """Wait for the forward's actions, step the envs, and yield the episodes that ended."""
+        if self.ready is not None:
+            self.ready.synchronize()
+            self.out, self.ready = self.out.numpy(), None
+        for r, slots in enumerate(self.row_slots):
+            self.actions[slots] = self.out[r, : len(slots)]
+        live = np.array([s for r in self.row_slots for s in r], dtype=np.int64)
+        self.obs, rewards, done, used = self.slots.step(self.actions)
+        if on_step is not None:
+            on_step(self.slots)
+        self.ret[live] += rewards[live]
+        self.frames[live] += used[live]
+        ended = live[done[live]]
+        if not len(ended):
+            return
+        bcs = dict(zip(ended.tolist(), self.slots.behaviors(ended).tolist())) if self.runner.bc_dim else {}
+        for row in range(len(self.row_slots) - 1, -1, -1):  # backwards, so moving the last row never skips one
+            slots = self.row_slots[row]
+            for slot in [s for s in slots if done[s]]:
+                bc = bcs.get(slot)
+                yield self.key[slot], float(self.ret[slot]), int(self.frames[slot]), None if bc is None else tuple(bc)
+                slots.remove(slot)
+                self.free.append(slot)
+            if not slots:
+                last = len(self.row_slots) - 1
+                if row != last:
+                    self._move_row(last, row)
+                    self.row_slots[row], self.row_id[row] = self.row_slots[last], self.row_id[last]
+                self.row_slots.pop()
+                self.row_id.pop()
+
+
 class EpisodeRunner:
-    """Plays episodes of many genomes at once in `n_slots` environment slots."""
+    """Plays episodes of many genomes at once in `n_slots` environment slots.
+
+    On a GPU (`device` not "cpu") the slots are split into two lanes that take
+    turns: while the GPU runs one lane's forward, this process steps the
+    other lane's environments, so the GPU never waits on an env step and the
+    envs never wait on the GPU (the CPU path is one lane: a forward and an
+    env step use the same core). Run one runner per core for many cores.
+    Lanes change only the speed: `lanes=2` on the CPU gives the same outcomes.
+    """
 
     def __init__(self, env_spec, arch: Architecture, table: NoiseTable | None, n_slots: int, max_frames: int,
-                 device: str = "cpu", obs_norm=None):
-        self.arch, self.table, self.n_slots = arch, table, n_slots
+                 device: str = "cpu", obs_norm=None, group: int = 8, lanes: int | None = None):
+        self.arch, self.table, self.n_slots, self.device = arch, table, n_slots, device
+        lanes = (1 if device == "cpu" else 2) if lanes is None else lanes
+        lanes = max(1, min(lanes, n_slots))
+        sizes = [n_slots // lanes + (i < n_slots % lanes) for i in range(lanes)]
+        self.max_group = max(1, min(group, min(sizes) // 2))  # episodes of one genome per weight row, at most
         self.cache = None if table is None else ParentCache(arch, table, capacity=64, threads=1)  # None: weights only
-        self.slots = make_slots(env_spec, n_slots, max_frames)
-        self.bc_dim = int(getattr(self.slots, "bc_dim", 0))  # slots with behaviours define bc_dim and behaviors()
         self.policy = BatchedPolicy(arch, device)
-        self.device = device
-        self.weights = np.zeros((n_slots, arch.n_params), dtype=np.float32)
-        self._weights_t = torch.from_numpy(self.weights)
-        if device != "cpu":
-            self._weights_t = self._weights_t.to(device)
+        self.counts = {"forwards": 0, "rows": 0, "observations": 0}  # forward calls, weight rows read, slots played
+        self.lanes = [_Lane(self, env_spec, size, max_frames) for size in sizes]
+        self.slots = self.lanes[0].slots  # the one lane's slots on the CPU (recording, tests)
+        self.bc_dim = int(getattr(self.slots, "bc_dim", 0))  # slots with behaviours define bc_dim and behaviors()
         self.obs_norm = None  # (mean, std) tensors applied to vector observations
         if obs_norm is not None:
             self.obs_norm = tuple(torch.as_tensor(np.asarray(a), dtype=torch.float32, device=device) for a in obs_norm)
@@ -72,25 +226,13 @@ class EpisodeRunner:
         """Keep exactly these genomes decoded (the current generation's parents)."""
         self.cache.keep_only(parents)
 
-    def _load(self, row: int, genome) -> None:
-        if isinstance(genome, np.ndarray):
-            self.weights[row] = genome
-        else:
-            self.cache.get(genome, out=self.weights[row])
-        if self.device != "cpu":
-            self._weights_t[row].copy_(torch.from_numpy(self.weights[row]))
-
-    def _move_row(self, src: int, dst: int) -> None:
-        self.weights[dst] = self.weights[src]
-        if self.device != "cpu":
-            self._weights_t[dst].copy_(self._weights_t[src])
-
-    def _input(self, obs) -> torch.Tensor:
+    def input(self, obs: torch.Tensor) -> torch.Tensor:
+        """Observations as the network takes them (uint8 images to [0, 1], normalised vectors clipped)."""
         x = obs_to_input(obs, self.device)
         if self.obs_norm is not None:
             mean, std = self.obs_norm
             x = torch.clamp((x - mean) / std, -NORM_CLIP, NORM_CLIP)
-        return x.unsqueeze(1)  # (K, M=1, ...)
+        return x
 
     def run(self, episodes, more=None, on_step=None):
         """Play `episodes` (and those `more()` returns when asked) and yield ``(key, return, frames, behavior)``.
@@ -101,73 +243,32 @@ class EpisodeRunner:
 
         `more` is called whenever slots are free and the local queue is empty;
         it returns a list of further episodes, or an empty list when there are none.
-        `on_step(slots)`, if given, is called after every step (videos).
-
-        Weight rows are kept compact: the episodes in play own rows ``[0, k)``
-        (``slot_of[r]`` is row r's env slot), so each step's forward covers
-        only live episodes; a finished episode's row is refilled by the last
-        row (one copy per episode, not per step).
+        `on_step(slots)`, if given, is called after every step of a lane's slots (videos).
+        Results come in the order episodes end; the outcome of each depends
+        only on its genome and seed.
         """
+        group = self.policy.shared_rows(self.max_group) if self.max_group > 1 else 1  # with the playing threads
         pending = deque(episodes)
-        free = list(range(self.n_slots - 1, -1, -1))  # env slots without an episode
-        slot_of: list[int] = []  # row -> env slot
-        key_of: list[tuple] = []  # row -> result key
-        ret = np.zeros(self.n_slots, dtype=np.float64)  # by env slot
-        frames = np.zeros(self.n_slots, dtype=np.int64)
-        obs = np.zeros((self.n_slots,) + tuple(self.slots.obs_shape), dtype=self.slots.obs_dtype)
-        if self.arch.output == "argmax":
-            actions = np.zeros(self.n_slots, dtype=np.int64)
-        else:
-            actions = np.zeros((self.n_slots, self.arch.n_outputs), dtype=np.float32)
         exhausted = more is None
+        in_flight = []  # lanes whose forward has been launched, oldest first
         while True:
-            if free and not pending and not exhausted:
-                got = more()
-                pending.extend(got)
-                exhausted = not got
-            new = []
-            while free and pending:
-                ep = pending.popleft()
-                slot = free.pop()
-                self._load(len(slot_of), ep.genome)
-                slot_of.append(slot)
-                key_of.append(ep.key)
-                ret[slot] = 0.0
-                frames[slot] = 0
-                new.append((slot, ep.seed))
-            if new:
-                idx = np.array([s for s, _ in new], dtype=np.int64)
-                obs[idx] = self.slots.reset_slots(idx, np.array([s for _, s in new], dtype=np.int64))
-            k = len(slot_of)
-            if not k:
+            for lane in self.lanes:
+                if lane in in_flight:
+                    continue
+                if lane.free and not pending and not exhausted:
+                    got = more()
+                    pending.extend(got)
+                    exhausted = not got
+                lane.fill(pending, group)
+                if lane.row_slots:
+                    lane.launch()
+                    in_flight.append(lane)
+            if not in_flight:
                 if pending or not exhausted:
                     continue
                 return
-            live = np.asarray(slot_of, dtype=np.int64)
-            with torch.inference_mode():
-                out = self.policy.act(self._weights_t[:k], self._input(obs[live]))[:, 0]
-            actions[live] = out.cpu().numpy()
-            obs, rewards, done, used = self.slots.step(actions)
-            if on_step is not None:
-                on_step(self.slots)
-            ret[live] += rewards[live]
-            frames[live] += used[live]
-            ended = live[done[live]]
-            bcs = {}
-            if self.bc_dim and len(ended):
-                bcs = dict(zip(ended.tolist(), self.slots.behaviors(ended).tolist()))
-            for row in range(k - 1, -1, -1):  # backwards, so moving the last row never skips one
-                slot = slot_of[row]
-                if done[slot]:
-                    bc = bcs.get(slot)
-                    yield key_of[row], float(ret[slot]), int(frames[slot]), None if bc is None else tuple(bc)
-                    free.append(slot)
-                    last = len(slot_of) - 1
-                    if row != last:
-                        self._move_row(last, row)
-                        slot_of[row], key_of[row] = slot_of[last], key_of[last]
-                    slot_of.pop()
-                    key_of.pop()
+            yield from in_flight.pop(0).finish(on_step)
 
     def close(self) -> None:
-        self.slots.close()
+        for lane in self.lanes:
+            lane.slots.close()

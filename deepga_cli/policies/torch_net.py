@@ -31,6 +31,7 @@ from torch import nn
 from deepga_cli.errors import ConfigError
 from deepga_cli.genome.arch import Architecture, conv_out, same_pads
 
+_SHARED_ROWS: dict[tuple, tuple[int, int]] = {}  # BatchedPolicy.shared_rows: key -> (result, limit checked)
 _ACTS = {"relu": torch.relu_, "tanh": torch.tanh_, "linear": lambda x: x}  # in place: our buffers
 _MODULE_ACTS = {"relu": torch.relu, "tanh": torch.tanh, "linear": lambda x: x}  # autograd-safe
 
@@ -155,11 +156,28 @@ class BatchedPolicy:
         K, M = x.shape[:2]
         if K * M == 0:
             return x.new_zeros(K, M, self.n_outputs)
-        if K == 1:
-            # One matrix alone takes another GEMM path in torch (threaded over its reduction): other
+        if K == 1 and not self._alone_ok(x.shape[1]):
+            # One matrix alone may take another GEMM path in torch (threaded over its reduction): other
             # bits than the same row inside a batch. Two rows keep every individual's outputs the same
             # whatever else is in play, so an episode never depends on its neighbours (DESIGN.md inv. 2).
             return self.forward(weights.expand(2, -1), x.expand(2, *x.shape[1:]))[:1]
+        return self._forward(weights, x)
+
+    def _alone_ok(self, m: int) -> bool:
+        """Whether one individual alone gets the bits it gets in a batch (checked once per shape and threads;
+        on one thread it does for every registered net, so a worker's last episode costs one forward, not two)."""
+        key = ("alone", repr(self.arch), str(self.device), torch.get_num_threads(), m)
+        ok = _SHARED_ROWS.get(key)
+        if ok is None:
+            gen = torch.Generator().manual_seed(1)
+            w = (torch.randn(2, self.n_params, generator=gen) * 0.05).to(self.device)
+            x = torch.rand(2, m, *self.arch.input_shape, generator=gen).to(self.device)
+            with torch.inference_mode():
+                ok = _SHARED_ROWS[key] = bool(torch.equal(self._forward(w[:1], x[:1]), self._forward(w, x)[:1]))
+        return ok
+
+    def _forward(self, weights: torch.Tensor, x: torch.Tensor) -> torch.Tensor:
+        K, M = x.shape[:2]
         x = x.reshape(K * M, *x.shape[2:])
         rows = M  # observations per individual in the dense layers
         for step in self._steps:
@@ -179,6 +197,35 @@ class BatchedPolicy:
         return x[:, :M].reshape(K, M, self.n_outputs)
 
     __call__ = forward
+
+    def shared_rows(self, limit: int) -> int:
+        """The most observations per individual (<= `limit`) whose outputs match those of one observation alone.
+
+        Playing several episodes of one individual in one forward reads its
+        weights once for all of them (the dense layers' weight stream is the
+        wall of a CPU forward), but only if each observation gets the same
+        bits as it would alone (DESIGN.md invariant 2). Which GEMM kernel
+        torch picks depends on the shapes, the threads and the device, so this
+        is checked, not assumed: random weights and inputs, every M in
+        2..limit against M = 1, with the current thread count; cached per
+        architecture, device and thread count. Returns 1 when even M = 2 differs.
+        """
+        key = (repr(self.arch), str(self.device), torch.get_num_threads())
+        known = _SHARED_ROWS.get(key)
+        if known is not None and (known[1] >= limit or known[0] < known[1]):  # checked that far, or failed earlier
+            return min(known[0], limit)
+        gen = torch.Generator().manual_seed(0)
+        w = (torch.randn(2, self.n_params, generator=gen) * 0.05).to(self.device)
+        x = torch.rand(2, limit, *self.arch.input_shape, generator=gen).to(self.device)
+        with torch.inference_mode():
+            alone = torch.cat([self.forward(w, x[:, m : m + 1]) for m in range(limit)], 1)
+            good = 1
+            for m in range(2, limit + 1):
+                if not torch.equal(self.forward(w, x[:, :m]), alone[:, :m]):
+                    break
+                good = m
+        _SHARED_ROWS[key] = (good, limit)
+        return good
 
     def act(self, weights, obs) -> torch.Tensor:
         """Actions: int64 (K, M) argmax (ties to the lowest index), or the raw float32 (K, M, n_outputs)."""

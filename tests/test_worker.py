@@ -1,0 +1,142 @@
+"""The evaluation worker: several episodes of one genome share a weight row and one forward, with unchanged outcomes."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+
+from deepga_cli.engine.evaluator import InlineEvaluator, ProcessEvaluator, WorkerSetup
+from deepga_cli.engine.strategies import Task
+from deepga_cli.engine.worker import Episode, EpisodeRunner, one_torch_thread
+from deepga_cli.envs import env_info, resolve_env
+from deepga_cli.genome.genome import Genome
+from deepga_cli.genome.noise import NoiseSpec, NoiseTable
+from deepga_cli.policies.registry import build_architecture, mlp_small, nature_dqn
+from deepga_cli.policies.torch_net import BatchedPolicy
+
+
+@pytest.fixture(scope="module")
+def table(noise_cache):
+    return NoiseTable.open(NoiseSpec(length=1 << 22), cache_dir=noise_cache)
+
+
+def episodes(genomes_and_counts, seed0=100):
+    """Episodes in task order, as the evaluators queue them: every genome's episodes one after another."""
+    out = []
+    for t, (genome, n) in enumerate(genomes_and_counts):
+        out += [Episode((t, e), genome, seed0 + 10 * t + e) for e in range(n)]
+    return out
+
+
+def play(spec, arch, table, eps, n_slots, group=8, parents=(), lanes=None):
+    with one_torch_thread():
+        runner = EpisodeRunner(spec, arch, table, n_slots, max_frames=600, group=group, lanes=lanes)
+        runner.set_parents(list(parents))
+        try:
+            results = {key: rest for key, *rest in runner.run(eps)}
+        finally:
+            runner.close()
+    return results, runner.counts
+
+
+def test_grouped_atari_episodes_equal_one_at_a_time(table):
+    """Elite re-evaluation's shape (a few genomes x many episodes) next to single episodes: same scores, frames."""
+    spec = resolve_env("Frostbite")
+    arch = nature_dqn(n_outputs=env_info(spec).n_outputs)
+    parent = Genome(7, (11,), (0.05,))
+    work = [(parent.child(1000 + i, 0.05), n) for i, n in enumerate((5, 1, 4, 1, 3))]
+    eps = episodes(work)
+    alone, alone_counts = play(spec, arch, table, eps, n_slots=1, parents=[parent])
+    grouped, counts = play(spec, arch, table, eps, n_slots=8, group=4, parents=[parent])
+    assert grouped == alone
+    two_lanes, _ = play(spec, arch, table, eps, n_slots=8, group=4, parents=[parent], lanes=2)  # the GPU path's turns
+    assert two_lanes == alone
+    assert alone_counts["observations"] == alone_counts["rows"]  # one slot: no sharing
+    # the weights were read once for several episodes: fewer row reads than episode steps
+    assert counts["observations"] > 1.5 * counts["rows"], counts
+    assert len({score for score, _, _ in alone.values()}) > 1 or len({f for _, f, _ in alone.values()}) > 1
+
+
+def test_grouped_maze_episodes_equal_one_at_a_time_with_behaviours(table):
+    """Continuous actions and behaviours: the Hard Maze with the 2 x 32 MLP, fixed weights and genomes mixed."""
+    spec = resolve_env("HardMaze")
+    info = env_info(spec)
+    arch = mlp_small(input_shape=info.obs_shape, n_outputs=info.n_outputs, output="continuous")
+    weights = np.random.default_rng(0).normal(0, 0.5, arch.n_params).astype(np.float32)
+    work = [(Genome(3 + i, (), ()), n) for i, n in enumerate((3, 2, 1))] + [(weights, 4)]
+    eps = episodes(work)
+    alone, _ = play(spec, arch, table, eps, n_slots=1)
+    grouped, counts = play(spec, arch, table, eps, n_slots=8, group=4)
+    assert grouped == alone
+    assert play(spec, arch, table, eps, n_slots=5, group=2, lanes=2)[0] == alone
+    assert counts["observations"] > counts["rows"]
+    assert all(bc is not None and len(bc) == 2 for _, _, bc in grouped.values())
+
+
+@pytest.mark.parametrize("name, shape, outputs", [("atari-large", (84, 84, 4), 18), ("conv-small", (84, 84, 4), 2),
+                                                  ("mlp-small", (11,), 2), ("mlp", (348,), 17)])
+def test_shared_rows_really_share_bits(name, shape, outputs):
+    """Whatever M `shared_rows` allows gives each observation the bits it gets alone, on fresh data, 1 and 2 threads."""
+    arch = build_architecture(name, shape, outputs, **({} if name == "atari-large" else {"output": "continuous"}))
+    policy = BatchedPolicy(arch)
+    gen = torch.Generator().manual_seed(5)
+    w = torch.randn(3, arch.n_params, generator=gen) * 0.05
+    x = torch.rand(3, 8, *shape, generator=gen)
+    before = torch.get_num_threads()
+    try:
+        for threads in (1, 2):
+            torch.set_num_threads(threads)
+            m = policy.shared_rows(8)
+            assert 1 <= m <= 8
+            alone = torch.cat([policy.forward(w, x[:, i : i + 1]) for i in range(m)], 1)
+            assert torch.equal(policy.forward(w, x[:, :m]), alone)
+            assert policy.shared_rows(2) == min(m, 2)
+    finally:
+        torch.set_num_threads(before)
+
+
+@pytest.mark.skipif(not torch.cuda.is_available(), reason="needs a CUDA GPU")
+def test_cuda_path_takes_the_cpu_actions(table):
+    """The GPU path on the same inputs: outputs to float tolerance, and the same episodes as the CPU path
+    wherever no output is within tolerance of a tie (GPU arithmetic differs from the CPU's in the last bits)."""
+    spec = resolve_env("Frostbite")
+    arch = nature_dqn(n_outputs=env_info(spec).n_outputs)
+    gen = torch.Generator().manual_seed(3)
+    w = torch.randn(6, arch.n_params, generator=gen) * 0.05
+    x = torch.rand(6, 3, 84, 84, 4, generator=gen)
+    cpu = BatchedPolicy(arch).forward(w, x)
+    gpu = BatchedPolicy(arch, "cuda").forward(w.cuda(), x.cuda()).cpu()
+    torch.testing.assert_close(gpu, cpu, rtol=1e-3, atol=1e-4)
+    top2 = cpu.topk(2, dim=-1).values
+    clear = (top2[..., 0] - top2[..., 1]) > 1e-3
+    assert torch.equal(gpu.argmax(-1)[clear], cpu.argmax(-1)[clear])
+    parent = Genome(7, (11,), (0.05,))
+    eps = episodes([(parent.child(1000 + i, 0.05), n) for i, n in enumerate((3, 1, 2))])
+    with one_torch_thread():
+        runner = EpisodeRunner(spec, arch, table, 8, max_frames=600, device="cuda")
+        runner.set_parents([parent])
+        results = {key: rest for key, *rest in runner.run(eps)}
+        runner.close()
+    assert sorted(results) == sorted(e.key for e in eps)
+    assert runner.counts["forwards"] > 0 and len(runner.lanes) == 2
+
+
+def test_a_small_phase_is_spread_over_all_workers(table):
+    """Elite re-evaluation's few episodes go to every worker, not to the first one to ask; outcomes unchanged."""
+    spec = resolve_env("Frostbite")
+    arch = nature_dqn(n_outputs=env_info(spec).n_outputs)
+    setup = WorkerSetup(spec, arch, str(table.path), table.identity, 8, 300)
+    parent = Genome(7, (11,), (0.05,))
+    tasks = [Task(parent.child(2000 + i, 0.05), (50 + i, 60 + i, 70 + i)) for i in range(2)]
+    inline = InlineEvaluator(setup, table)
+    try:
+        expected = inline.evaluate(tasks, [parent])
+    finally:
+        inline.close()
+    procs = ProcessEvaluator(setup, 2)
+    try:
+        assert procs.evaluate(tasks, [parent]) == expected
+        assert procs.played == [3, 3]
+    finally:
+        procs.close()
