@@ -9,6 +9,7 @@ import sys
 import h5py
 import numpy as np
 import pytest
+import torch
 from click.testing import CliRunner
 from rich.console import Console
 
@@ -177,6 +178,13 @@ def test_wrong_noise_table(files, noise_cache):
     other = noise_cache / "noise" / NoiseSpec(length=1 << 23).filename
     r = invoke(noise_cache, files[0] / "g.dga", "--episodes", 1, "--noise-file", other)
     assert_one_error_line(r, "noise table")
+
+
+@pytest.mark.skipif(torch.cuda.is_available(), reason="a CUDA GPU is present")
+@pytest.mark.parametrize("suffix", ["g.dga", "g.h5"])
+def test_device_cuda_without_a_gpu(files, noise_cache, suffix):
+    r = invoke(noise_cache, files[0] / suffix, "--episodes", 1, "--device", "cuda")
+    assert_one_error_line(r, "--device cuda", "CUDA", "--device cpu")
 
 
 def test_h5_that_is_not_a_deepga_export(tmp_path, noise_cache):

@@ -58,11 +58,13 @@ def episode_progress(show: bool, console_: Console | None = None):
               help="Cap of one test episode in game frames [default: Atari 400,000 (the paper), else the env's episode cap].")
 @click.option("--workers", type=click.IntRange(0), default=0, show_default=True, help="Processes (0: one per CPU).")
 @click.option("--slots", type=click.IntRange(1, 1024), default=16, show_default=True, help="Episodes per worker at once.")
+@click.option("--device", type=click.Choice(["cpu", "cuda"]), default="cpu", show_default=True,
+              help="Where the forward passes run; environments always run on the CPU.")
 @click.option("--record", "video", type=click.Path(dir_okay=False, path_type=Path), default=None, callback=_video_path,
               help="Also write test episode 0 as a video (.gif, or .mp4 with deepga[video]); Atari: 210x160 at 15 fps.")
 @click.option("--json", "as_json", is_flag=True, help="Print a machine-readable summary.")
 @noise_options
-def eval_cmd(genome, episodes, seed, max_frames, workers, slots, video, as_json, cache_dir, noise_file):
+def eval_cmd(genome, episodes, seed, max_frames, workers, slots, device, video, as_json, cache_dir, noise_file):
     """Play GENOME (.dga, or an HDF5 file from `deepga decode`) for --episodes test episodes and summarise the scores.
 
     An HDF5 file plays its fixed weights (checked against their params_sha256)
@@ -88,7 +90,7 @@ def eval_cmd(genome, episodes, seed, max_frames, workers, slots, video, as_json,
     if video is not None:
         con.print(f"recording episode 0 to {video} ...")
         rec = record.record_episode(net or ev.decode_net(gf, table), spec, video, seed=seed, max_frames=max_frames)
-    kw = dict(seed=seed, max_frames=max_frames, workers=workers, slots=slots)
+    kw = dict(seed=seed, max_frames=max_frames, workers=workers, slots=slots, device=device)
     with episode_progress(not as_json) as progress:
         if source == "h5":
             scores = ev.evaluate_net(net, episodes, progress=progress, **kw)

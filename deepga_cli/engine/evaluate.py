@@ -29,7 +29,7 @@ import torch
 from deepga_cli.engine.evaluator import EvaluatorError, WorkerSetup, default_workers, make_evaluator
 from deepga_cli.engine.seeding import episode_seeds
 from deepga_cli.engine.strategies import Task
-from deepga_cli.engine.worker import Episode, EpisodeRunner, one_torch_thread
+from deepga_cli.engine.worker import Episode, EpisodeRunner, check_device, one_torch_thread
 from deepga_cli.envs import EnvSpec, env_info, resolve_env
 from deepga_cli.errors import ConfigError, DeepgaError
 from deepga_cli.genome.arch import Architecture
@@ -202,6 +202,7 @@ def evaluate(gf: GenomeFile, table: NoiseTable, episodes: int, seed: int = 0, ma
         The scores and frames of every episode, in episode order.
     """
     table.require(gf.noise)
+    check_device(device)
     spec = env_for(gf.env, gf.arch)
     obs_norm = None if gf.obs_mean is None else (gf.obs_mean, gf.obs_std)
     n_workers = min(workers or default_workers(), episodes)
@@ -258,6 +259,7 @@ def evaluate_net(net: Net, episodes: int, seed: int = 0, max_frames: int = TEST_
     jobs of up to `slots` episodes in a process pool (each worker gets the
     weights once) and report per job.
     """
+    check_device(device)
     spec = env_for(net.env, net.arch)
     seeds = eval_seeds(seed, episodes)
     n_workers = min(workers or default_workers(), episodes)

@@ -29,6 +29,7 @@ from deepga_cli import __version__
 from deepga_cli.engine.config import RunOptions, TrainConfig
 from deepga_cli.engine.evaluator import WorkerSetup, make_evaluator
 from deepga_cli.engine.strategies import STRATEGIES, Strategy
+from deepga_cli.engine.worker import check_device
 from deepga_cli.envs import env_info, resolve_env
 from deepga_cli.errors import CheckpointWriteError, ConfigError, RunFolderError
 from deepga_cli.genome import dga
@@ -73,12 +74,7 @@ def run_id(config: TrainConfig) -> str:
 
 
 def _setup(folder: Path, config: TrainConfig, options: RunOptions, cache_dir, progress) -> Run:
-    if options.device != "cpu":
-        import torch
-
-        if not torch.cuda.is_available():
-            raise ConfigError(f"--device {options.device} needs a CUDA GPU and a CUDA build of torch, but torch "
-                              f"{torch.__version__} sees none; use --device cpu")
+    check_device(options.device)
     spec = resolve_env(config.env, profile=config.profile)
     info = env_info(spec)
     arch = build_architecture(config.arch, info.obs_shape, info.n_outputs, init=config.init)
@@ -264,7 +260,7 @@ def budget_left(run: Run) -> bool:
 def train(run: Run):
     """Run generations until the budget is spent, yielding one record (a dict) per generation."""
     setup = WorkerSetup(run.env_spec, run.arch, str(run.table.path), run.table.identity, run.options.slots,
-                        run.config.max_episode_frames, run.options.device, run.obs_norm)
+                        run.config.max_episode_frames, run.options.device, run.obs_norm, run.options.group)
     if not budget_left(run):
         return
     evaluator = make_evaluator(setup, run.options.workers, run.table, run.options.ray)
