@@ -1,0 +1,316 @@
+"""Atari training throughput against the machine's limits: emulator, forward passes, end to end, naive baseline.
+
+Measured side by side in one run, on the paper's 4M-parameter `atari-large`
+net and Frostbite, with W processes (default: one per core):
+
+(a) the emulator limit: random actions with refills, preprocessing included
+    (max-pool, 84x84 resize, 4-frame stack): ale-py's C++ vector env
+    (`AtariSlots`, W threads) and deepga's snapshot-reset slots
+    (`SnapshotSlots`, one process per core); the faster is the limit;
+(b) the forward limit: `BatchedPolicy` alone in W processes of one torch
+    thread, 16 individuals with distinct weights, one observation each
+    (M = 1), as game frames/s (4 frames per forward); and, for information,
+    with 8 episodes of each individual sharing its forward (M = 8, the shape
+    of elite re-evaluation and `deepga eval`);
+(c) deepga end to end: `deepga train`'s engine (start + train), a population
+    of --population + 1 with elite re-evaluation (--candidates x
+    --elite-episodes extra episodes, the paper's ratio of 300 to 1,000 by
+    default), so decode from cached parents, selection, re-evaluation, the
+    log and the atomic checkpoints are all in the time; game frames/s over
+    generations 2.. (generation 1 includes starting the workers), and the
+    private memory (RssAnon: the memory-mapped noise table is not in it) of
+    each worker, sampled every 0.2 s;
+(d) the naive baseline: gymnasium's `ALE/Frostbite-v5` with its
+    `AtariPreprocessing` and `FrameStackObservation` wrappers, one episode at a
+    time per process, one torch module per individual built from its flat
+    weights, one forward per step; W processes.
+
+Printed: (c) per core, efficiency = (c) / (1 / (1/a + 1/b)), speedup (c) / (d),
+(c) per core against the paper's ~360 game frames/s per core (720 CPUs, 1B
+frames in ~1 h; 48 cores, ~16 h), memory per worker, with the targets of
+issue 4 beside them. The load average is printed before and after: on a
+shared machine other jobs distort every wall-clock figure.
+
+    python benchmarks/throughput.py [--workers 2] [--seconds 20] [--population 40] [--generations 3]
+
+On a GPU machine, ``--device cuda --workers 16``: (b) is then one process
+forwarding all workers' slots on the GPU, (c) a run with ``--device cuda``
+(each worker's two lanes take turns on the GPU), and the summary adds (c) / (a),
+the share of the emulator-only rate reached (target >= 0.85).
+
+The default run takes about 10 minutes on 2 cores (most of it (c)); it uses
+the paper's 1 GB noise table from the cache (built on first use, ~1 min).
+"""
+
+from __future__ import annotations
+
+import argparse
+import multiprocessing as mp
+import os
+import platform
+import sys
+import tempfile
+import threading
+import time
+from pathlib import Path
+
+try:
+    import deepga_cli  # noqa: F401
+except ImportError:  # run from a checkout without the package installed
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+import numpy as np  # noqa: E402
+import torch  # noqa: E402
+
+from deepga_cli.engine import run as run_mod  # noqa: E402
+from deepga_cli.engine.config import RunOptions, TrainConfig  # noqa: E402
+from deepga_cli.envs import env_info, resolve_env  # noqa: E402
+from deepga_cli.policies.registry import atari_large  # noqa: E402
+from deepga_cli.policies.torch_net import BatchedPolicy, module_from_flat, obs_to_input  # noqa: E402
+
+PAPER_PER_CORE = 360.0  # game frames/s per core of the paper's CPU-only desktop (48 cores, 1B frames in ~16 h)
+FRAMES_PER_STEP = 4  # frame skip of the paper's preprocessing
+SLOTS = 16  # episodes per worker, deepga's default
+
+
+def _machine() -> str:
+    model = next((line.split(":", 1)[1].strip() for line in open("/proc/cpuinfo") if line.startswith("model name")),
+                 platform.processor())
+    gpu = f", GPU {torch.cuda.get_device_name(0)}" if torch.cuda.is_available() else ""
+    return f"{os.cpu_count()} logical CPUs ({model}){gpu}, torch {torch.__version__}, Python {platform.python_version()}"
+
+
+def _parallel(fn, args_list):
+    """Run fn(*args) in len(args_list) spawned processes at once; their results in order."""
+    with mp.get_context("spawn").Pool(len(args_list)) as pool:
+        return pool.starmap(fn, args_list)
+
+
+# (a) the emulator limit ----------------------------------------------------------------------------------------
+
+def _random_play(slots, seconds: float, seed: int) -> tuple[int, float]:
+    """Random actions in every slot, refilled at once: (game frames, seconds)."""
+    rng = np.random.default_rng(seed)
+    seeds = iter(range(seed * 10**6, 10**9))
+    slots.reset_slots(np.arange(slots.n_slots), np.array([next(seeds) for _ in range(slots.n_slots)]))
+    frames, t0 = 0, time.perf_counter()
+    while time.perf_counter() - t0 < seconds:
+        _, _, done, used = slots.step(rng.integers(0, slots.n_actions, slots.n_slots))
+        frames += int(used.sum())
+        if done.any():
+            ended = np.flatnonzero(done)
+            slots.reset_slots(ended, np.array([next(seeds) for _ in ended]))
+    return frames, time.perf_counter() - t0
+
+
+def _snapshot_worker(game: str, seconds: float, seed: int) -> tuple[int, float]:
+    from deepga_cli.envs.ale_slots import SnapshotSlots
+
+    slots = SnapshotSlots(resolve_env(game), SLOTS)
+    try:
+        return _random_play(slots, seconds, seed)
+    finally:
+        slots.close()
+
+
+def emulator_limit(game: str, workers: int, seconds: float) -> dict:
+    from deepga_cli.envs.atari import AtariSlots
+
+    snap = _parallel(_snapshot_worker, [(game, seconds, i + 1) for i in range(workers)])
+    vec = AtariSlots(resolve_env(game), SLOTS * workers, num_threads=workers)
+    try:
+        vec_frames, vec_s = _random_play(vec, seconds, 0)
+    finally:
+        vec.close()
+    return {"snapshot": sum(f / s for f, s in snap), "vector": vec_frames / vec_s}
+
+
+# (b) the forward limit -----------------------------------------------------------------------------------------
+
+def _forward_worker(n_outputs: int, rows: int, m: int, seconds: float, seed: int, device: str = "cpu") -> tuple[int, float]:
+    """Forwards/s of `rows` individuals x `m` observations each, distinct weights, one torch thread."""
+    torch.set_num_threads(1)
+    policy = BatchedPolicy(atari_large(n_outputs=n_outputs), device)
+    gen = torch.Generator().manual_seed(seed)
+    weights = (torch.randn(rows, policy.n_params, generator=gen) * 0.01).to(device)
+    obs = torch.randint(0, 256, (rows, m, 84, 84, 4), generator=gen, dtype=torch.uint8).numpy()
+    with torch.inference_mode():
+        policy.act(weights, obs_to_input(obs, device)).cpu()  # warm-up
+        n, t0 = 0, time.perf_counter()
+        while time.perf_counter() - t0 < seconds:
+            policy.act(weights, obs_to_input(obs, device)).cpu()  # input upload and action download included
+            n += rows * m
+    return n, time.perf_counter() - t0
+
+
+def forward_limit(n_outputs: int, workers: int, seconds: float, m: int, device: str = "cpu") -> float:
+    """Observations forwarded per second over all workers (on a GPU: one process, all workers' slots at once)."""
+    if device != "cpu":
+        n, s = _forward_worker(n_outputs, workers * SLOTS // m, m, seconds, 0, device)
+        return n / s
+    rows = SLOTS // m
+    out = _parallel(_forward_worker, [(n_outputs, rows, m, seconds, i) for i in range(workers)])
+    return sum(n / s for n, s in out)
+
+
+# (c) deepga end to end -----------------------------------------------------------------------------------------
+
+def _children() -> list[int]:
+    pids = []
+    for task in Path("/proc/self/task").iterdir():
+        try:
+            pids += [int(p) for p in (task / "children").read_text().split()]
+        except OSError:
+            pass
+    return pids
+
+
+def _rss_anon_mb(pid: int) -> float:
+    try:
+        for line in Path(f"/proc/{pid}/status").read_text().splitlines():
+            if line.startswith("RssAnon:"):
+                return int(line.split()[1]) / 1024
+    except OSError:
+        pass
+    return 0.0
+
+
+class MemorySampler(threading.Thread):
+    """The largest private memory (RssAnon, MB) of any child process, sampled until stopped."""
+
+    def __init__(self, every: float = 0.2):
+        super().__init__(daemon=True)
+        self.every, self.peak, self._halt = every, 0.0, threading.Event()
+
+    def run(self) -> None:
+        while not self._halt.wait(self.every):
+            self.peak = max([self.peak] + [_rss_anon_mb(p) for p in _children()])
+
+    def stop(self) -> float:
+        self._halt.set()
+        self.join()
+        return self.peak
+
+
+def end_to_end(args) -> dict:
+    config = TrainConfig(env=args.game, arch="atari-large", population=args.population, truncation=args.truncation,
+                         sigma=0.002, elite_candidates=args.candidates, elite_episodes=args.elite_episodes,
+                         frames=10**12, generations=args.generations, seed=args.seed,
+                         **({"noise_length": args.noise_length} if args.noise_length else {}))
+    options = RunOptions(workers=args.workers, slots=SLOTS, group=args.group, device=args.device)
+    sampler = MemorySampler()
+    with tempfile.TemporaryDirectory() as tmp:
+        run = run_mod.start(Path(tmp) / "run", config, options, cache_dir=args.cache_dir)
+        sampler.start()
+        marks, frames = [time.perf_counter()], []
+        for record in run_mod.train(run):
+            marks.append(time.perf_counter())
+            frames.append(record["generation_frames"])
+        peak = sampler.stop()
+    steady = sum(frames[1:]) / (marks[-1] - marks[1]) if len(frames) > 1 else float("nan")
+    return {"steady": steady, "overall": sum(frames) / (marks[-1] - marks[0]), "frames": frames,
+            "gen_s": np.diff(marks).round(1).tolist(), "worker_mb": peak}
+
+
+# (d) the naive baseline ----------------------------------------------------------------------------------------
+
+def _naive_worker(game: str, seconds: float, seed: int) -> tuple[int, float]:
+    """Gymnasium single env with its own wrappers; a fresh torch module per individual, one forward per step."""
+    import ale_py
+    import gymnasium as gym
+    from gymnasium.wrappers import AtariPreprocessing, FrameStackObservation
+
+    torch.set_num_threads(1)
+    gym.register_envs(ale_py)
+    env = gym.make(f"ALE/{game}-v5", frameskip=1, repeat_action_probability=0.0, full_action_space=False)
+    env = FrameStackObservation(AtariPreprocessing(env, noop_max=30, frame_skip=4, screen_size=84), 4)
+    arch = atari_large(n_outputs=int(env.action_space.n))
+    rng = np.random.default_rng(seed)
+    frames, t0, episode = 0, time.perf_counter(), 0
+    while time.perf_counter() - t0 < seconds:
+        net = module_from_flat(arch, (rng.standard_normal(arch.n_params, dtype=np.float32) * 0.05))
+        obs, info = env.reset(seed=seed * 10**6 + episode)
+        episode += 1
+        done = False
+        while not done and time.perf_counter() - t0 < seconds:
+            with torch.inference_mode():
+                x = torch.from_numpy(np.ascontiguousarray(obs.transpose(1, 2, 0))[None]).float().div_(255.0)
+                action = int(net(x).argmax())
+            obs, _, term, trunc, info = env.step(action)
+            done = term or trunc
+        frames += int(info["episode_frame_number"])
+    env.close()
+    return frames, time.perf_counter() - t0
+
+
+def naive(game: str, workers: int, seconds: float) -> float:
+    out = _parallel(_naive_worker, [(game, seconds, i + 1) for i in range(workers)])
+    return sum(f / s for f, s in out)
+
+
+# ----------------------------------------------------------------------------------------------------------------
+
+def main() -> None:
+    default_workers = len(os.sched_getaffinity(0))
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--game", default="Frostbite")
+    parser.add_argument("--workers", type=int, default=default_workers, help="processes (cores) [one per core]")
+    parser.add_argument("--seconds", type=float, default=20.0, help="duration of each limit measurement")
+    parser.add_argument("--population", type=int, default=40)
+    parser.add_argument("--truncation", type=int, default=8)
+    parser.add_argument("--candidates", type=int, default=2, help="elite candidates re-evaluated each generation")
+    parser.add_argument("--elite-episodes", type=int, default=6)
+    parser.add_argument("--generations", type=int, default=3)
+    parser.add_argument("--group", type=int, default=8, help="episodes of one genome per forward in (c) (1: off)")
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--device", default="cpu", choices=["cpu", "cuda"], help="where (b) and (c) run forwards")
+    parser.add_argument("--cache-dir", type=Path, default=None, help="noise table cache [~/.cache/deepga]")
+    parser.add_argument("--noise-length", type=int, default=None, help="a prefix of the paper's table (smoke tests)")
+    parser.add_argument("--skip", default="", help="comma list of parts not to run: a,b,c,d")
+    args = parser.parse_args()
+    skip = set(filter(None, args.skip.split(",")))
+    w = args.workers
+    n_outputs = env_info(resolve_env(args.game)).n_outputs
+    print(f"machine: {_machine()}; {w} worker processes; load average before {os.getloadavg()[0]:.2f}")
+    print(f"net: atari-large ({atari_large(n_outputs=n_outputs).n_params:,} parameters), {args.game}, {SLOTS} slots per worker")
+    a = b = c = d = None
+    if "a" not in skip:
+        lim = emulator_limit(args.game, w, args.seconds)
+        a = max(lim.values())
+        print(f"(a) emulator limit, random actions with refills: SnapshotSlots x {w} processes {lim['snapshot']:,.0f}"
+              f" game frames/s; ale-py vector env ({w} threads) {lim['vector']:,.0f}; a = {a:,.0f}")
+    if "b" not in skip:
+        fwd = forward_limit(n_outputs, w, args.seconds, 1, args.device)
+        b = fwd * FRAMES_PER_STEP
+        shared = forward_limit(n_outputs, w, args.seconds, 8, args.device)
+        where = f"{w} processes x 1 thread, {SLOTS}" if args.device == "cpu" else f"{args.device}, {w * SLOTS}"
+        print(f"(b) forward limit, {where} individuals x M=1: {fwd:,.0f} forwards/s"
+              f" = {b:,.0f} game frames/s; with M=8 episodes per individual {shared:,.0f} forwards/s"
+              f" ({shared / fwd:.2f}x)")
+    if a and b:
+        print(f"    combined limit 1 / (1/a + 1/b) = {1 / (1 / a + 1 / b):,.0f} game frames/s")
+    if "c" not in skip:
+        r = end_to_end(args)
+        c = r["steady"]
+        print(f"(c) deepga end to end, N = {args.population} + 1, T = {args.truncation}, {args.candidates} candidates x"
+              f" {args.elite_episodes} episodes, group {args.group}: {c:,.0f} game frames/s over generations 2..{len(r['frames'])}"
+              f" ({r['overall']:,.0f} including start-up); generations {r['frames']} frames in {r['gen_s']} s;"
+              f" worker private memory peak {r['worker_mb']:,.0f} MB")
+    if "d" not in skip:
+        d = naive(args.game, w, args.seconds)
+        print(f"(d) naive baseline, gymnasium env + one torch module forward per step, {w} processes: {d:,.0f} game frames/s")
+    print(f"load average after {os.getloadavg()[0]:.2f}")
+    print("summary (targets of issue 4 in brackets):")
+    if c:
+        print(f"  end to end per core: {c / w:,.0f} game frames/s = {c / w / PAPER_PER_CORE:.2f}x the paper's ~360 [>= 4x]")
+        if a and b:
+            print(f"  efficiency (c) / (1/(1/a + 1/b)): {c * (1 / a + 1 / b):.2f} [>= 0.85]")
+        if d:
+            print(f"  speedup over the naive baseline (c) / (d): {c / d:.1f}x [>= 4x]")
+        print(f"  memory per worker beyond the shared noise table: {r['worker_mb'] / 1024:.2f} GB [<= 1.5 GB]")
+        if a and args.device != "cpu":
+            print(f"  GPU: end to end / emulator-only rate: {c / a:.2f} [>= 0.85]")
+
+
+if __name__ == "__main__":
+    main()
