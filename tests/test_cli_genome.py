@@ -297,3 +297,15 @@ def test_population_file_given_to_decode(run, cache, tmp_path):
 def test_output_folder_missing(run, cache, tmp_path):
     r = run("decode", VECTORS / "genome-mlp-init.dga", "-o", tmp_path / "nope" / "w.h5", "--cache-dir", cache)
     assert_one_error_line(r, "no such file or folder")
+
+
+def test_help_and_info_do_not_load_torch():
+    """`deepga --help` answers at once: torch (seconds to import) loads only for commands that play or train."""
+    import subprocess
+
+    code = ("import sys\nfrom click.testing import CliRunner\nfrom deepga_cli.cli.main import cli\n"
+            "for args in (['--help'], ['train', '--help'], ['eval', '--help'], ['resume', '--help'], ['decode', '--help']):\n"
+            "    assert CliRunner().invoke(cli, args).exit_code == 0, args\n"
+            "print(sorted(m for m in ('torch', 'gymnasium', 'matplotlib') if m in sys.modules))\n")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
+    assert out.strip() == "[]"

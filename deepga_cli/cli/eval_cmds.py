@@ -11,8 +11,6 @@ from rich.console import Console
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
 
 from deepga_cli.cli.common import console, noise_options, open_table, print_json
-from deepga_cli.engine import evaluate as ev
-from deepga_cli.engine import record
 from deepga_cli.genome import dga
 
 
@@ -30,6 +28,8 @@ def median_ci95(scores, seed: int) -> tuple[float, float]:
 
 def _video_path(ctx, param, value):
     """--record: a .gif or .mp4 path (the folder is checked before anything is played)."""
+    from deepga_cli.engine import record
+
     if value is not None and value.suffix.lower() not in record.VIDEO_SUFFIXES:
         raise click.BadParameter(f"{value}: {record.unknown_suffix(value)}")
     return value
@@ -70,6 +70,8 @@ def eval_cmd(genome, episodes, seed, max_frames, workers, slots, device, video, 
     An HDF5 file plays its fixed weights (checked against their params_sha256)
     in the environment it records; its scores equal the genome's for the same --seed.
     """
+    from deepga_cli.engine import evaluate as ev, record  # here, not at the top: torch loads in seconds
+
     con = console(as_json)
     if video is not None:
         record.check_target(video)  # before any playing: a bad path fails in a second, not after 200 episodes

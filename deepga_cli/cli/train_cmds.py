@@ -9,9 +9,7 @@ import click
 
 from deepga_cli.cli.common import build_progress, console
 from deepga_cli.cli.render import TrainDisplay
-from deepga_cli.engine import run as run_mod
 from deepga_cli.engine.config import ALGORITHMS, SEED_MODES, RunOptions
-from deepga_cli.engine.evaluate import START_PROTOCOL, evaluate, test_max_frames
 from deepga_cli.engine.presets import PRESETS, TEST_EPISODES
 from deepga_cli.envs import FAMILIES
 from deepga_cli.errors import CheckpointWriteError
@@ -123,6 +121,8 @@ def train_cmd(preset, workers, slots, device, ray_address, quiet, cache_dir, out
     Writes a run folder: config.json, log.jsonl, elite.dga, best.dga and
     checkpoint.dga (every generation, atomically); `deepga resume` continues it.
     """
+    from deepga_cli.engine import run as run_mod  # here, not at the top: torch loads in seconds, --help in none
+
     base = PRESETS[preset]
     changes = {k: v for k, v in values.items() if v is not None and (k != "sigma_schedule" or v)}
     config = base.replace(**changes)
@@ -143,6 +143,8 @@ def train_cmd(preset, workers, slots, device, ray_address, quiet, cache_dir, out
 @_speed_options
 def resume_cmd(run_folder, frames, generations, workers, slots, device, ray_address, quiet, cache_dir):
     """Continue RUN_FOLDER from its last checkpoint (optionally with a new budget)."""
+    from deepga_cli.engine import run as run_mod
+
     con = console(quiet)
     options = RunOptions(workers=workers, slots=slots, device=device, ray=ray_address)
     run = run_mod.resume(run_folder, frames, generations, options, cache_dir=cache_dir, progress=build_progress(con))
@@ -151,6 +153,8 @@ def resume_cmd(run_folder, frames, generations, workers, slots, device, ray_addr
 
 def _test(run, episodes: int, con) -> None:
     """Score best.dga on fresh test episodes (the paper's protocol, fewer episodes)."""
+    from deepga_cli.engine.evaluate import START_PROTOCOL, evaluate, test_max_frames
+
     best = dga.read_genome(run.folder / "best.dga")
     cap = test_max_frames(run.env_spec)
     con.print(f"testing best.dga on {episodes} episodes ({START_PROTOCOL[run.env_spec.family]}, cap {cap:,} frames) ...")
@@ -168,6 +172,8 @@ def _test(run, episodes: int, con) -> None:
 
 
 def _drive(run, con, quiet: bool) -> None:
+    from deepga_cli.engine import run as run_mod
+
     display = TrainDisplay(con, run, quiet)
     with display:
         for record in run_mod.train(run):
