@@ -8,7 +8,8 @@ from deepga_cli.errors import DgaArchitectureError
 from deepga_cli.genome.arch import Architecture, Layer, conv_out, same_pads
 from deepga_cli.policies.registry import ARCHITECTURES, atari_large, mlp, nature_dqn
 
-PRESET_INPUTS = {"atari-large": (84, 84, 4), "nature-dqn": (84, 84, 4), "mlp": (376,), "mlp-small": (11,), "conv-small": (84, 84, 4)}
+PRESET_INPUTS = {"atari-large": (84, 84, 4), "nature-dqn": (84, 84, 4), "mlp": (376,), "mlp-small": (11,), "conv-small": (84, 84, 4),
+                 "conv-tiny": (84, 84, 4)}
 
 
 def test_paper_parameter_counts():
@@ -18,6 +19,7 @@ def test_paper_parameter_counts():
     assert mlp((348,), 17).n_params == 159_505  # Humanoid-v5: 348 inputs
     assert ARCHITECTURES["mlp-small"]().n_params == 1_506  # sensor Hard Maze: 11 -> 32 -> 32 -> 2
     assert ARCHITECTURES["conv-small"]().n_params == 178_418  # Image Hard Maze at a 2-core scale
+    assert ARCHITECTURES["conv-tiny"]().n_params == 27_754  # 8x8x4x8 + 8, 800 x 32 + 32, 32 x 2 + 2
 
 
 @pytest.mark.parametrize("actions", [3, 4, 6, 9, 18])

@@ -10,10 +10,11 @@ import torch
 
 from deepga_cli.errors import ConfigError
 from deepga_cli.genome.arch import Architecture, Layer
-from deepga_cli.policies.registry import ARCHITECTURES, atari_large, mlp, nature_dqn
+from deepga_cli.policies.registry import ARCHITECTURES, atari_large, conv_tiny, mlp, nature_dqn
 from deepga_cli.policies.torch_net import BatchedPolicy, module_from_flat, obs_to_input
 
-PRESET_INPUTS = {"atari-large": (84, 84, 4), "nature-dqn": (84, 84, 4), "mlp": (376,), "mlp-small": (11,), "conv-small": (84, 84, 4)}
+PRESET_INPUTS = {"atari-large": (84, 84, 4), "nature-dqn": (84, 84, 4), "mlp": (376,), "mlp-small": (11,), "conv-small": (84, 84, 4),
+                 "conv-tiny": (84, 84, 4)}
 
 
 # --- the reference: written from the spec, sharing no code with the policy ----------
@@ -96,7 +97,7 @@ def random_obs(arch: Architecture, rng: np.random.Generator, *lead: int) -> np.n
     return rng.random((*lead, *arch.input_shape), dtype=np.float32)
 
 
-ARCHS = [atari_large(), nature_dqn(), mlp()]
+ARCHS = [atari_large(), nature_dqn(), mlp(), conv_tiny()]  # conv-tiny: kernel = stride (non-overlapping patches)
 
 
 # --- correctness ------------------------------------------------------------------------

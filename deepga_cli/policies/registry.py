@@ -55,12 +55,27 @@ def conv_small(input_shape=(84, 84, 4), n_outputs=2, output="continuous", init="
     return Architecture("conv-small", tuple(input_shape), layers, output=output, init=init)
 
 
+def conv_tiny(input_shape=(84, 84, 4), n_outputs=2, output="continuous", init="scaled") -> Architecture:
+    """A tiny conv net (8x8x8/8 on non-overlapping patches, 32 ReLU): the Image Hard Maze on 2 cores in minutes.
+
+    Layers: conv 8 filters 8x8 stride 8 VALID + ReLU (84x84x4 -> 10x10x8), dense 800 -> 32 + ReLU, dense
+    32 -> n_outputs linear: 27,754 parameters for 2 outputs, ~5x faster per forward than conv-small.
+    """
+    layers = (
+        Layer("conv", 8, "relu", kernel=8, stride=8, padding="valid"),
+        Layer("dense", 32, "relu"),
+        Layer("dense", n_outputs, "linear"),
+    )
+    return Architecture("conv-tiny", tuple(input_shape), layers, output=output, init=init)
+
+
 ARCHITECTURES = {
     "atari-large": atari_large,
     "nature-dqn": nature_dqn,
     "mlp": mlp,
     "mlp-small": mlp_small,
     "conv-small": conv_small,
+    "conv-tiny": conv_tiny,
 }
 
 
