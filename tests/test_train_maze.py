@@ -106,3 +106,20 @@ def test_derived_seed_run_resumes_exactly_and_writes_small_genomes(tmp_path, noi
     assert all(g.children is not None for g in pop.genomes)
     elite = dga.read_genome(whole / "elite.dga").genome
     assert elite.children is not None and len(elite.children) == len(elite)
+
+
+def test_image_maze_small_preset_trains_a_generation_end_to_end(tmp_path, noise_cache):
+    """`--preset image-hard-maze-small` (conv-tiny on 84x84x4 images, GA-NS): two tiny generations, a test episode."""
+    out = tmp_path / "img"
+    args = ["train", "--preset", "image-hard-maze-small", "--population", "4", "--truncation", "2", "--generations", "2",
+            "--max-episode-frames", "12", "--noise-length", str(1 << 22), "--workers", "1", "--slots", "3", "--quiet",
+            "--cache-dir", str(noise_cache), "--out", str(out)]
+    r = CliRunner().invoke(cli, args)
+    assert r.exit_code == 0, r.output
+    config = json.loads((out / "config.json").read_text())
+    assert (config["config"]["arch"], config["env"]["id"]) == ("conv-tiny", "deepga/ImageHardMaze-v0")
+    assert config["n_params"] == 27_754
+    log = [json.loads(line) for line in (out / "log.jsonl").read_text().splitlines()]
+    assert [r["generation_frames"] for r in log] == [4 * 12, 5 * 12]  # the elite replayed as the fifth
+    assert all(len(r["elite_behavior"]) == 2 for r in log)
+    assert json.loads((out / "test.json").read_text())["episodes"] == 1  # the preset's one test episode

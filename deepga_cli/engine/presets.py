@@ -35,6 +35,14 @@ PRESETS = {
         elite_candidates=1, elite_episodes=0, frames=100 * 400 * 250, max_episode_frames=400,
         noise_length=4_000_000,
     ),
+    # The Image Hard Maze at a 2-core scale: the same 84x84x4 images and 400-step episodes, GA-NS with the
+    # 27,754-parameter conv-tiny net, N = 50 + 1, T = 10, sigma = 0.05, k = 25; 100 generations of
+    # 50 x 400 steps, about half an hour per run with two runs side by side on 2 cores.
+    "image-hard-maze-small": TrainConfig(
+        env="ImageHardMaze", algo="ns", arch="conv-tiny", population=50, truncation=10, sigma=0.05,
+        elite_candidates=1, elite_episodes=0, frames=10**12, generations=100, max_episode_frames=400,
+        noise_length=4_000_000,
+    ),
     # SI "Humanoid locomotion": N = 12,500 + 1, T = 625, sigma 0.00224 annealed to 0.001 after
     # 1,000 generations, fitness the mean of 5 episodes, normalized-columns init, inputs normalised by
     # statistics of 10,000 random policies; no elite re-evaluation (the paper used none here).
@@ -46,4 +54,4 @@ PRESETS = {
 }
 
 # Test episodes `deepga train` plays with the best elite at the end (the paper: 200 via `deepga eval`).
-TEST_EPISODES = {"atari": 0, "quickstart": 8, "hard-maze": 1}
+TEST_EPISODES = {"atari": 0, "quickstart": 8, "hard-maze": 1, "image-hard-maze-small": 1}
