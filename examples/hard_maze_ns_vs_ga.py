@@ -4,7 +4,10 @@ Trains `--runs` seeds of each algorithm with one budget through the real CLI
 (`deepga train --preset PRESET`), then counts the runs whose best individual
 ended within the goal radius (distance < 10; every generation's elite is its
 highest-reward, i.e. closest, individual, so a run reaches the goal iff its
-best_score > -10) and prints the final distances.
+best_score > -10) and prints the final distances. For runs that never reach
+the goal it also says how far along the one way round any offspring got
+(`REGIONS`, from `behaviors/`): on the Image Hard Maze at a small scale that,
+not the elite's distance, is where GA-NS and the GA differ.
 
     python examples/hard_maze_ns_vs_ga.py --runs 10 --generations 250 --out runs/hard-maze
 
@@ -29,17 +32,40 @@ from pathlib import Path
 import numpy as np
 
 GOAL_RADIUS = 10.0
-ESCAPE_Y = 30.0  # north of this lie only the top corridor and the goal room: reached the long way round, past Trap 2
 DEFAULT_GENERATIONS = {"hard-maze": 250}  # other presets stop at their own `generations`
+# How far along the one way to the goal an end position lies (shared/reference/hard_maze.json geometry):
+# 0 west of the centre wall (start, Trap 2), 1 east of it below the middle corridor, 2 in the middle
+# corridor, 3 north of it, 4 the top corridor or the goal's room, 5 the goal.
+REGIONS = ("west (start, Trap 2)", "bottom right", "middle corridor", "north of it", "top corridor", "goal")
 
 
-def first_escape(folder: Path) -> int | None:
-    """The first generation in which some offspring ended north of ESCAPE_Y (from `behaviors/`), else None."""
+def _wall_y(x, a, b):
+    """y of the wall segment from a to b at x (clipped to its x-range)."""
+    (x0, y0), (x1, y1) = a, b
+    return y0 + (np.clip(x, x0, x1) - x0) * (y1 - y0) / (x1 - x0)
+
+
+def region(x, y) -> np.ndarray:
+    """Index into REGIONS of each end position (x, y): the walls passed on the way round, not straight-line distance."""
+    x, y = np.asarray(x, np.float64), np.asarray(y, np.float64)
+    east = x > 56.0  # the centre wall x = 56 runs from y = 54 to 157
+    top = np.where(east, y < _wall_y(x, (56, 55), (133, 30)), y < 50.0)
+    north = east & ~top & np.where(x < 87.0, y < 91.0, y < _wall_y(x, (87, 91), (192, 146)))
+    corridor = east & ~top & ~north & (x <= 158.0) & (y < _wall_y(x, (57, 106), (158, 162)))
+    out = np.select([np.hypot(x - 31.0, y - 20.0) < GOAL_RADIUS, top, north, corridor, east], [5, 4, 3, 2, 1], 0)
+    return out.astype(np.int64)
+
+
+def furthest(folder: Path) -> tuple[int, int | None, list[int]]:
+    """Highest region any offspring ended in, the first generation it did, and the last generation's counts per region."""
+    best, at, counts = 0, None, [0] * len(REGIONS)
     for f in sorted((folder / "behaviors").glob("g*.npz")):
         with np.load(f) as d:
-            if (d["population"][:, 1] < ESCAPE_Y).any():
-                return int(d["generation"])
-    return None
+            r = region(*d["population"].T)
+            if at is None or r.max() > best:
+                best, at = int(r.max()), int(d["generation"])
+            counts = np.bincount(r, minlength=len(REGIONS)).tolist()
+    return best, at, counts
 
 
 def train(out: Path, preset: str, algo: str, seed: int, generations: int | None, extra: list[str]) -> dict:
@@ -51,10 +77,12 @@ def train(out: Path, preset: str, algo: str, seed: int, generations: int | None,
     t0 = time.perf_counter()
     subprocess.run(cmd, check=True, stdout=subprocess.DEVNULL)
     log = [json.loads(line) for line in (folder / "log.jsonl").read_text().splitlines()]
+    reached, reached_at, counts = furthest(folder)
     best = max(log, key=lambda r: r["best_score"])
     first = next((r["generation"] for r in log if r["elite_score"] > -GOAL_RADIUS), None)
     return {"algo": algo, "seed": seed, "distance": -best["best_score"], "solved_at": first,
-            "escaped_at": first_escape(folder), "best_xy": best.get("elite_behavior"),
+            "best_xy": best.get("elite_behavior"), "furthest_region": reached, "furthest_at": reached_at,
+            "last_regions": counts,
             "final_elite_xy": log[-1].get("elite_behavior"), "generations": len(log),
             "wall_s": round(time.perf_counter() - t0, 1)}
 
@@ -94,10 +122,13 @@ def main() -> None:
         rs = [r for r in results if r["algo"] == algo]
         solved = [r for r in rs if r["distance"] < GOAL_RADIUS]
         dists = sorted(round(r["distance"], 1) for r in rs)
-        escaped = [r for r in rs if r.get("escaped_at") is not None]
+        past = [r for r in rs if r.get("furthest_region", 0) >= 3]
         print(f"{algo}: {len(solved)}/{len(rs)} runs reached the goal (distance < {GOAL_RADIUS:g}),"
-              f" {len(escaped)}/{len(rs)} had an offspring end north of y = {ESCAPE_Y:g};"
-              f" best distances {dists}")
+              f" {len(past)}/{len(rs)} had an offspring end past the middle corridor; best distances {dists}")
+        for r in rs:
+            if "last_regions" in r:
+                print(f"  seed {r['seed']}: furthest {REGIONS[r['furthest_region']]!r} (generation"
+                      f" {r['furthest_at']}); last generation's offspring per region {r['last_regions']}")
 
 
 if __name__ == "__main__":
