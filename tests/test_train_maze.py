@@ -123,3 +123,14 @@ def test_image_maze_small_preset_trains_a_generation_end_to_end(tmp_path, noise_
     assert [r["generation_frames"] for r in log] == [4 * 12, 5 * 12]  # the elite replayed as the fifth
     assert all(len(r["elite_behavior"]) == 2 for r in log)
     assert json.loads((out / "test.json").read_text())["episodes"] == 1  # the preset's one test episode
+
+
+def test_paper_image_maze_preset_trains_a_tiny_generation(tmp_path, noise_cache):
+    """`--preset image-hard-maze` (atari-large, whose default head is argmax) gets the maze's two continuous outputs."""
+    out = tmp_path / "paper"
+    args = ["train", "--preset", "image-hard-maze", "--population", "2", "--truncation", "1", "--generations", "1",
+            "--max-episode-frames", "4", "--noise-length", str(1 << 22), "--workers", "1", "--quiet",
+            "--cache-dir", str(noise_cache), "--out", str(out)]
+    r = CliRunner().invoke(cli, args)
+    assert r.exit_code == 0, r.output
+    assert json.loads((out / "config.json").read_text())["arch"]["output"] == "continuous"

@@ -81,7 +81,7 @@ def _setup(folder: Path, config: TrainConfig, options: RunOptions, cache_dir, pr
                               f"{torch.__version__} sees none; use --device cpu")
     spec = resolve_env(config.env, profile=config.profile)
     info = env_info(spec)
-    arch = build_architecture(config.arch, info.obs_shape, info.n_outputs, init=config.init)
+    arch = build_architecture(config.arch, info.obs_shape, info.n_outputs, output=info.output, init=config.init)
     table = NoiseTable.open(NoiseSpec(GENERATOR, config.noise_seed, config.noise_length), cache_dir, progress=progress)
     if len(table) < arch.n_params:
         raise ConfigError(
