@@ -1,15 +1,22 @@
 """The paper's Hard Maze finding, measured: GA-NS reaches the goal, the reward-only GA is trapped.
 
 Trains `--runs` seeds of each algorithm with one budget through the real CLI
-(`deepga train --preset hard-maze`), then counts the runs whose best
-individual ended within the goal radius (distance < 10; every generation's
-elite is its highest-reward, i.e. closest, individual, so a run reaches the
-goal iff its best_score > -10) and prints the final distances.
+(`deepga train --preset PRESET`), then counts the runs whose best individual
+ended within the goal radius (distance < 10; every generation's elite is its
+highest-reward, i.e. closest, individual, so a run reaches the goal iff its
+best_score > -10) and prints the final distances. For runs that never reach
+the goal it also says how far along the one way round any offspring got
+(`REGIONS`, from `behaviors/`): on the Image Hard Maze at a small scale that,
+not the elite's distance, is where GA-NS and the GA differ.
 
     python examples/hard_maze_ns_vs_ga.py --runs 10 --generations 250 --out runs/hard-maze
 
-The image version at a 2-core scale: `--env ImageHardMaze --arch nature-dqn
---population 100 --truncation 10 --sigma 0.005` (see the README).
+The Image Hard Maze at a 2-core scale (`image-hard-maze-small`: conv-tiny, see
+the README), GA-NS and the GA side by side, one worker each:
+
+    python examples/hard_maze_ns_vs_ga.py --preset image-hard-maze-small --runs 2 --jobs 2 --out runs/image-maze-small
+
+Extra options go to `deepga train` unchanged (e.g. `--sigma 0.02`).
 """
 
 from __future__ import annotations
@@ -19,51 +26,109 @@ import json
 import subprocess
 import sys
 import time
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
+import numpy as np
+
 GOAL_RADIUS = 10.0
+DEFAULT_GENERATIONS = {"hard-maze": 250}  # other presets stop at their own `generations`
+# How far along the one way to the goal an end position lies (shared/reference/hard_maze.json geometry):
+# 0 west of the centre wall (start, Trap 2), 1 east of it below the middle corridor, 2 in the middle
+# corridor, 3 north of it, 4 the top corridor or the goal's room, 5 the goal.
+REGIONS = ("west (start, Trap 2)", "bottom right", "middle corridor", "north of it", "top corridor", "goal")
 
 
-def train(out: Path, algo: str, seed: int, generations: int, extra: list[str]) -> dict:
+def _wall_y(x, a, b):
+    """y of the wall segment from a to b at x (clipped to its x-range)."""
+    (x0, y0), (x1, y1) = a, b
+    return y0 + (np.clip(x, x0, x1) - x0) * (y1 - y0) / (x1 - x0)
+
+
+def region(x, y) -> np.ndarray:
+    """Index into REGIONS of each end position (x, y): the walls passed on the way round, not straight-line distance."""
+    x, y = np.asarray(x, np.float64), np.asarray(y, np.float64)
+    east = x > 56.0  # the centre wall x = 56 runs from y = 54 to 157
+    top = np.where(east, y < _wall_y(x, (56, 55), (133, 30)), y < 50.0)
+    north = east & ~top & np.where(x < 87.0, y < 91.0, y < _wall_y(x, (87, 91), (192, 146)))
+    corridor = east & ~top & ~north & (x <= 158.0) & (y < _wall_y(x, (57, 106), (158, 162)))
+    out = np.select([np.hypot(x - 31.0, y - 20.0) < GOAL_RADIUS, top, north, corridor, east], [5, 4, 3, 2, 1], 0)
+    return out.astype(np.int64)
+
+
+def furthest(folder: Path) -> tuple[int, int | None, list[int]]:
+    """Highest region any offspring ended in, the first generation it did, and the last generation's counts per region."""
+    best, at, counts = 0, None, [0] * len(REGIONS)
+    for f in sorted((folder / "behaviors").glob("g*.npz")):
+        with np.load(f) as d:
+            r = region(*d["population"].T)
+            if at is None or r.max() > best:
+                best, at = int(r.max()), int(d["generation"])
+            counts = np.bincount(r, minlength=len(REGIONS)).tolist()
+    return best, at, counts
+
+
+def train(out: Path, preset: str, algo: str, seed: int, generations: int | None, extra: list[str]) -> dict:
     folder = out / f"{algo}-seed{seed}"
-    cmd = [sys.executable, "-m", "deepga_cli", "train", "--preset", "hard-maze", "--algo", algo, "--seed", str(seed),
-           "--generations", str(generations), "--frames", "1e12", "--out", str(folder), "--force", "--quiet",
-           "--test-episodes", "0", *extra]
+    cmd = [sys.executable, "-m", "deepga_cli", "train", "--preset", preset, "--algo", algo, "--seed", str(seed),
+           "--frames", "1e12", "--out", str(folder), "--force", "--quiet", "--test-episodes", "0", *extra]
+    if generations is not None:
+        cmd += ["--generations", str(generations)]
     t0 = time.perf_counter()
     subprocess.run(cmd, check=True, stdout=subprocess.DEVNULL)
     log = [json.loads(line) for line in (folder / "log.jsonl").read_text().splitlines()]
+    reached, reached_at, counts = furthest(folder)
     best = max(log, key=lambda r: r["best_score"])
     first = next((r["generation"] for r in log if r["elite_score"] > -GOAL_RADIUS), None)
     return {"algo": algo, "seed": seed, "distance": -best["best_score"], "solved_at": first,
-            "final_elite_xy": log[-1].get("elite_behavior"), "wall_s": round(time.perf_counter() - t0, 1)}
+            "best_xy": best.get("elite_behavior"), "furthest_region": reached, "furthest_at": reached_at,
+            "last_regions": counts,
+            "final_elite_xy": log[-1].get("elite_behavior"), "generations": len(log),
+            "wall_s": round(time.perf_counter() - t0, 1)}
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--preset", default="hard-maze", help="hard-maze (sensors) or image-hard-maze-small (images)")
     ap.add_argument("--runs", type=int, default=10)
-    ap.add_argument("--generations", type=int, default=250)
+    ap.add_argument("--generations", type=int, default=None,
+                    help="generations per run (default: 250 for hard-maze, else the preset's own)")
     ap.add_argument("--out", type=Path, default=Path("runs/hard-maze"))
     ap.add_argument("--algos", default="ns,ga")
+    ap.add_argument("--jobs", type=int, default=1,
+                    help="trainings at once; above 1 each gets --workers 1 (unless given), seeds interleaved by algo")
     ap.add_argument("--summary-only", action="store_true", help="Summarise the results files in --out, train nothing.")
     args, extra = ap.parse_known_args()
     args.out.mkdir(parents=True, exist_ok=True)
+    algos = args.algos.split(",")
+    generations = args.generations if args.generations is not None else DEFAULT_GENERATIONS.get(args.preset)
+    if args.jobs > 1 and "--workers" not in extra:
+        extra = [*extra, "--workers", "1"]
     results = []
     if args.summary_only:
         results = [json.loads(line) for f in sorted(args.out.glob("*.jsonl")) for line in f.read_text().splitlines()]
-    for algo in ([] if args.summary_only else args.algos.split(",")):
-        for seed in range(args.runs):
-            r = train(args.out, algo, seed, args.generations, extra)
-            results.append(r)
-            print(json.dumps(r), flush=True)
-            with open(args.out / f"results-{algo}.jsonl", "a") as f:
-                f.write(json.dumps(r) + "\n")
+    else:
+        order = [(algo, seed) for seed in range(args.runs) for algo in algos]  # NS and GA of one seed side by side
+        with ThreadPoolExecutor(max(1, args.jobs)) as pool:
+            futures = [pool.submit(train, args.out, args.preset, algo, seed, generations, extra) for algo, seed in order]
+            for future in futures:
+                r = future.result()
+                results.append(r)
+                print(json.dumps(r), flush=True)
+                with open(args.out / f"results-{r['algo']}.jsonl", "a") as f:
+                    f.write(json.dumps(r) + "\n")
     print()
-    for algo in args.algos.split(","):
+    for algo in algos:
         rs = [r for r in results if r["algo"] == algo]
         solved = [r for r in rs if r["distance"] < GOAL_RADIUS]
         dists = sorted(round(r["distance"], 1) for r in rs)
-        print(f"{algo}: {len(solved)}/{len(rs)} runs reached the goal (distance < {GOAL_RADIUS:g});"
-              f" best distances {dists}")
+        past = [r for r in rs if r.get("furthest_region", 0) >= 3]
+        print(f"{algo}: {len(solved)}/{len(rs)} runs reached the goal (distance < {GOAL_RADIUS:g}),"
+              f" {len(past)}/{len(rs)} had an offspring end past the middle corridor; best distances {dists}")
+        for r in rs:
+            if "last_regions" in r:
+                print(f"  seed {r['seed']}: furthest {REGIONS[r['furthest_region']]!r} (generation"
+                      f" {r['furthest_at']}); last generation's offspring per region {r['last_regions']}")
 
 
 if __name__ == "__main__":
