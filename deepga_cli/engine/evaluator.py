@@ -18,7 +18,7 @@ import traceback
 import torch
 
 from deepga_cli.engine.strategies import Outcome, Task
-from deepga_cli.engine.worker import Episode, EpisodeRunner
+from deepga_cli.engine.worker import Episode, EpisodeRunner, play_rows
 from deepga_cli.errors import DeepgaError
 from deepga_cli.genome.arch import Architecture
 from deepga_cli.genome.genome import Genome
@@ -136,11 +136,11 @@ def _worker_main(wid: int, setup: WorkerSetup, ctrl, tasks_q, results_q) -> None
 class ProcessEvaluator:
     """Worker processes sharing the memory-mapped noise table; only seeds travel."""
 
-    def __init__(self, setup: WorkerSetup, n_workers: int, chunk: int | None = None):
+    def __init__(self, setup: WorkerSetup, n_workers: int):
         ctx = mp.get_context("spawn")
-        self.n, self.n_slots = n_workers, setup.n_slots
+        self.n, self.group = n_workers, setup.group
+        self.rows = play_rows(Architecture.from_json(setup.arch_json), setup.device, setup.n_slots)
         self.played = [0] * n_workers  # episodes each worker has played (load balance)
-        self.chunk = chunk or max(1, setup.n_slots // 2)
         self.tasks_q = ctx.Queue()
         self.results_q = ctx.Queue()
         self.ctrls = [ctx.Queue() for _ in range(n_workers)]
@@ -176,16 +176,17 @@ class ProcessEvaluator:
         index = {g: i for i, g in enumerate(parents)}
         wire_parents = [encode(g, {}) for g in parents]
         items = [(k, encode(g, index), s) for k, g, s in _episodes(tasks)]
-        # Each worker starts with an equal contiguous share of the first slots' worth of work (a greedy pull
-        # would let the first worker fill all its slots from a small phase, e.g. elite re-evaluation, while
-        # the others idle); the rest is pulled in chunks by whichever worker has a free slot.
-        first = min(len(items), self.n * self.n_slots)
+        # Each worker starts with an equal contiguous share of what it can play at once (a greedy pull would
+        # let the first worker take a small phase, e.g. elite re-evaluation, while the others idle); the rest
+        # is pulled one row's worth (a task's episodes, up to `group`) at a time by whichever worker has room.
+        unit = max(1, min(self.group, max((len(t.seeds) for t in tasks), default=1)))
+        first = min(len(items), self.n * self.rows * unit)
         share = -(-first // self.n)
         for w, c in enumerate(self.ctrls):
             c.put((wire_parents, items[w * share : min((w + 1) * share, first)]))
         items = items[first:]
-        for i in range(0, len(items), self.chunk):
-            self.tasks_q.put(items[i : i + self.chunk])
+        for i in range(0, len(items), unit):
+            self.tasks_q.put(items[i : i + unit])
         for _ in range(self.n):
             self.tasks_q.put(None)
         results, done = {}, 0

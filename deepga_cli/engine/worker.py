@@ -42,6 +42,24 @@ def check_device(device: str) -> None:
                           f"{torch.__version__} sees none; use --device cpu")
 
 
+WEIGHTS_IN_PLAY = 40 << 20  # bytes of distinct weights a CPU worker keeps in play (see `play_rows`)
+
+
+def play_rows(arch: Architecture, device: str, n_slots: int) -> int:
+    """How many individuals a worker plays at once (each may play several episodes in its row).
+
+    Each step reads the weights of every individual in play. On a CPU,
+    individuals beyond a few 4M nets push that working set out of the caches
+    and every forward waits on memory (benchmarks/throughput.py: 2 processes
+    x 2 individuals of `atari-large` forward ~1,050/s, x 16 ~760/s): so at
+    most WEIGHTS_IN_PLAY bytes of weights, at least 2 individuals. Small nets
+    and a GPU fill every slot.
+    """
+    if device != "cpu":
+        return n_slots
+    return max(2, min(n_slots, WEIGHTS_IN_PLAY // (4 * arch.n_params)))
+
+
 NORM_CLIP = 5.0  # normalised inputs are clipped to [-5, 5], as the paper's code did
 
 
@@ -120,11 +138,14 @@ class _Lane:
         """Start episodes from `pending` in the free slots."""
         new = []
         while self.free and pending:
-            ep = pending.popleft()
-            slot = self.free.pop()
+            ep = pending[0]
             ident = _identity(ep.genome)
             row = next((r for r in range(len(self.row_slots)) if len(self.row_slots[r]) < group
                         and _same(self.row_id[r], ident)), None) if group > 1 else None
+            if row is None and len(self.row_slots) >= self.runner.max_rows:
+                break  # as many individuals in play as their weights may take (`play_rows`)
+            pending.popleft()
+            slot = self.free.pop()
             if row is None:
                 self._load(len(self.row_slots), ep.genome)
                 self.row_slots.append([slot])
@@ -211,7 +232,8 @@ class EpisodeRunner:
         lanes = (1 if device == "cpu" else 2) if lanes is None else lanes
         lanes = max(1, min(lanes, n_slots))
         sizes = [n_slots // lanes + (i < n_slots % lanes) for i in range(lanes)]
-        self.max_group = max(1, min(group, min(sizes) // 2))  # episodes of one genome per weight row, at most
+        self.max_group = max(1, min(group, min(sizes)))  # episodes of one genome per weight row, at most
+        self.max_rows = play_rows(arch, device, min(sizes))  # individuals in play per lane, at most
         self.cache = None if table is None else ParentCache(arch, table, capacity=64, threads=1)  # None: weights only
         self.policy = BatchedPolicy(arch, device)
         self.counts = {"forwards": 0, "rows": 0, "observations": 0}  # forward calls, weight rows read, slots played
@@ -255,7 +277,7 @@ class EpisodeRunner:
             for lane in self.lanes:
                 if lane in in_flight:
                     continue
-                if lane.free and not pending and not exhausted:
+                if lane.free and len(lane.row_slots) < self.max_rows and not pending and not exhausted:
                     got = more()
                     pending.extend(got)
                     exhausted = not got
