@@ -8,10 +8,12 @@ net and Frostbite, with W processes (default: one per core):
     (`AtariSlots`, W threads) and deepga's snapshot-reset slots
     (`SnapshotSlots`, one process per core); the faster is the limit;
 (b) the forward limit: `BatchedPolicy` alone in W processes of one torch
-    thread, 16 individuals with distinct weights, one observation each
+    thread, as many individuals with distinct weights as a deepga worker
+    keeps in play (`play_rows`: 2 of the 4M net), one observation each
     (M = 1), as game frames/s (4 frames per forward); and, for information,
-    with 8 episodes of each individual sharing its forward (M = 8, the shape
-    of elite re-evaluation and `deepga eval`);
+    with 16 individuals (the weights then no longer stay in cache) and with 8
+    episodes of each individual sharing its forward (M = 8, the shape of
+    elite re-evaluation and `deepga eval`);
 (c) deepga end to end: `deepga train`'s engine (start + train), a population
     of --population + 1 with elite re-evaluation (--candidates x
     --elite-episodes extra episodes, the paper's ratio of 300 to 1,000 by
@@ -64,6 +66,7 @@ import torch  # noqa: E402
 
 from deepga_cli.engine import run as run_mod  # noqa: E402
 from deepga_cli.engine.config import RunOptions, TrainConfig  # noqa: E402
+from deepga_cli.engine.worker import play_rows  # noqa: E402
 from deepga_cli.envs import env_info, resolve_env  # noqa: E402
 from deepga_cli.policies.registry import atari_large  # noqa: E402
 from deepga_cli.policies.torch_net import BatchedPolicy, module_from_flat, obs_to_input  # noqa: E402
@@ -143,12 +146,11 @@ def _forward_worker(n_outputs: int, rows: int, m: int, seconds: float, seed: int
     return n, time.perf_counter() - t0
 
 
-def forward_limit(n_outputs: int, workers: int, seconds: float, m: int, device: str = "cpu") -> float:
-    """Observations forwarded per second over all workers (on a GPU: one process, all workers' slots at once)."""
+def forward_limit(n_outputs: int, workers: int, seconds: float, rows: int, m: int, device: str = "cpu") -> float:
+    """Observations forwarded per second over all workers (on a GPU: one process, all workers' rows at once)."""
     if device != "cpu":
-        n, s = _forward_worker(n_outputs, workers * SLOTS // m, m, seconds, 0, device)
+        n, s = _forward_worker(n_outputs, workers * rows, m, seconds, 0, device)
         return n / s
-    rows = SLOTS // m
     out = _parallel(_forward_worker, [(n_outputs, rows, m, seconds, i) for i in range(workers)])
     return sum(n / s for n, s in out)
 
@@ -280,12 +282,15 @@ def main() -> None:
         print(f"(a) emulator limit, random actions with refills: SnapshotSlots x {w} processes {lim['snapshot']:,.0f}"
               f" game frames/s; ale-py vector env ({w} threads) {lim['vector']:,.0f}; a = {a:,.0f}")
     if "b" not in skip:
-        fwd = forward_limit(n_outputs, w, args.seconds, 1, args.device)
+        rows = play_rows(atari_large(n_outputs=n_outputs), args.device, SLOTS)
+        fwd = forward_limit(n_outputs, w, args.seconds, rows, 1, args.device)
         b = fwd * FRAMES_PER_STEP
-        shared = forward_limit(n_outputs, w, args.seconds, 8, args.device)
-        where = f"{w} processes x 1 thread, {SLOTS}" if args.device == "cpu" else f"{args.device}, {w * SLOTS}"
-        print(f"(b) forward limit, {where} individuals x M=1: {fwd:,.0f} forwards/s"
-              f" = {b:,.0f} game frames/s; with M=8 episodes per individual {shared:,.0f} forwards/s"
+        wide = forward_limit(n_outputs, w, args.seconds, SLOTS, 1, args.device) if rows != SLOTS else fwd
+        shared = forward_limit(n_outputs, w, args.seconds, rows, 8, args.device)
+        where = f"{w} processes x 1 thread" if args.device == "cpu" else args.device
+        print(f"(b) forward limit, {where}, {rows} individuals in play per worker (deepga's `play_rows`) x M=1:"
+              f" {fwd:,.0f} forwards/s = {b:,.0f} game frames/s; {SLOTS} individuals per worker {wide:,.0f}/s"
+              f" ({fwd / wide:.2f}x slower); with M=8 episodes per individual {shared:,.0f} observations/s"
               f" ({shared / fwd:.2f}x)")
     if a and b:
         print(f"    combined limit 1 / (1/a + 1/b) = {1 / (1 / a + 1 / b):,.0f} game frames/s")
