@@ -32,6 +32,7 @@ def assert_one_error_line(result, *fragments):
     lines = result.stderr.splitlines()
     assert len(lines) == 1, result.stderr
     assert lines[0].startswith("deepga: error: "), lines[0]
-    assert "Traceback" not in result.output
+    assert "Traceback" not in result.output and "Traceback" not in result.stderr
+    assert isinstance(result.exception, SystemExit)
     for f in fragments:
         assert f in lines[0], (f, lines[0])

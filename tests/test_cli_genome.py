@@ -16,6 +16,7 @@ from click.testing import CliRunner
 
 from deepga_cli.genome import noise as noise_mod
 from deepga_cli.genome.noise import NoiseSpec, NoiseTable
+from helpers import assert_one_error_line
 
 VECTORS = Path(__file__).resolve().parents[1] / "formats" / "vectors"
 GOLDEN = json.loads((VECTORS / "vectors.json").read_text())["files"]
@@ -62,17 +63,6 @@ def run(tmp_path):
         return runner.invoke(cli, [str(a) for a in args], env={"DEEPGA_CACHE_DIR": str(tmp_path / "no-cache")})
 
     return invoke
-
-
-def assert_one_error_line(result, *fragments):
-    assert result.exit_code != 0, result.output
-    lines = result.stderr.splitlines()
-    assert len(lines) == 1, result.stderr
-    assert lines[0].startswith("deepga: error: "), lines[0]
-    assert "Traceback" not in result.output and "Traceback" not in result.stderr
-    assert isinstance(result.exception, SystemExit)
-    for f in fragments:
-        assert f in lines[0], (f, lines[0])
 
 
 # --- decode ---------------------------------------------------------------------------
