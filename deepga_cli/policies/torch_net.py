@@ -32,6 +32,7 @@ from deepga_cli.errors import ConfigError
 from deepga_cli.genome.arch import Architecture, conv_out, same_pads
 
 _SHARED_ROWS: dict[tuple, tuple[int, int]] = {}  # BatchedPolicy.shared_rows: key -> (result, limit checked)
+_ALONE_OK: dict[tuple, bool] = {}  # BatchedPolicy._alone_ok: key -> one individual alone gets its batch bits
 _ACTS = {"relu": torch.relu_, "tanh": torch.tanh_, "linear": lambda x: x}  # in place: our buffers
 _MODULE_ACTS = {"relu": torch.relu, "tanh": torch.tanh, "linear": lambda x: x}  # autograd-safe
 
@@ -166,14 +167,14 @@ class BatchedPolicy:
     def _alone_ok(self, m: int) -> bool:
         """Whether one individual alone gets the bits it gets in a batch (checked once per shape and threads;
         on one thread it does for every registered net, so a worker's last episode costs one forward, not two)."""
-        key = ("alone", repr(self.arch), str(self.device), torch.get_num_threads(), m)
-        ok = _SHARED_ROWS.get(key)
+        key = (repr(self.arch), str(self.device), torch.get_num_threads(), m)
+        ok = _ALONE_OK.get(key)
         if ok is None:
             gen = torch.Generator().manual_seed(1)
             w = (torch.randn(2, self.n_params, generator=gen) * 0.05).to(self.device)
             x = torch.rand(2, m, *self.arch.input_shape, generator=gen).to(self.device)
             with torch.inference_mode():
-                ok = _SHARED_ROWS[key] = bool(torch.equal(self._forward(w[:1], x[:1]), self._forward(w, x)[:1]))
+                ok = _ALONE_OK[key] = bool(torch.equal(self._forward(w[:1], x[:1]), self._forward(w, x)[:1]))
         return ok
 
     def _forward(self, weights: torch.Tensor, x: torch.Tensor) -> torch.Tensor:
