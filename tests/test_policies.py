@@ -10,7 +10,7 @@ import torch
 
 from deepga_cli.errors import ConfigError
 from deepga_cli.genome.arch import Architecture, Layer
-from deepga_cli.policies.registry import ARCHITECTURES, atari_large, conv_tiny, mlp, nature_dqn
+from deepga_cli.policies.registry import ARCHITECTURES, atari_large, build_architecture, conv_tiny, mlp, nature_dqn
 from deepga_cli.policies.torch_net import BatchedPolicy, module_from_flat, obs_to_input
 
 PRESET_INPUTS = {"atari-large": (84, 84, 4), "nature-dqn": (84, 84, 4), "mlp": (376,), "mlp-small": (11,), "conv-small": (84, 84, 4),
@@ -281,8 +281,10 @@ def test_bad_inputs_raise_typed_errors():
         policy(good_w, torch.zeros(2, 1, 375))
     with pytest.raises(ConfigError, match="individuals"):
         policy(good_w, torch.zeros(3, 1, 376))
-    with pytest.raises(ConfigError, match="obs_to_input"):
-        BatchedPolicy(nature_dqn())(torch.zeros(1, 1_693_362), torch.zeros(1, 1, 84, 84, 4, dtype=torch.uint8))
+    with pytest.raises(ConfigError, match="obs_to_input"):  # uint8 is for images; a vector net needs it scaled
+        policy(good_w, torch.zeros(2, 1, 376, dtype=torch.uint8))
+    with pytest.raises(ConfigError, match="float32 or uint8 images"):
+        BatchedPolicy(nature_dqn())(torch.zeros(1, 1_693_362), torch.zeros(1, 1, 84, 84, 4, dtype=torch.int64))
     with pytest.raises(ConfigError, match="theta"):
         module_from_flat(arch, np.zeros(5, np.float32))
 
@@ -304,3 +306,17 @@ def test_one_individual_alone_gets_the_bits_it_gets_in_a_batch(threads):
             assert torch.equal(policy.forward(w[k : k + 1], x[k : k + 1]), full[k : k + 1])
     finally:
         torch.set_num_threads(before)
+
+
+@pytest.mark.parametrize("name", ["atari-large", "nature-dqn", "conv-small", "conv-tiny"])
+def test_uint8_images_give_the_bits_of_obs_to_input(name):
+    """The first conv gathers raw uint8 patches and scales them after: the same quotients, so the same outputs."""
+    arch = build_architecture(name, (84, 84, 4), 18 if name in ("atari-large", "nature-dqn") else 2)
+    policy, rng = BatchedPolicy(arch), np.random.default_rng(3)
+    for k, m in [(1, 1), (3, 2)]:
+        w = torch.from_numpy((rng.standard_normal((k, arch.n_params)) * 0.05).astype(np.float32))
+        frames = rng.integers(0, 256, (k, m, 84, 84, 4), dtype=np.uint8)
+        scaled = policy(w, obs_to_input(frames))
+        assert torch.equal(policy(w, torch.from_numpy(frames)), scaled)
+        assert torch.equal(policy(w, torch.from_numpy(np.ascontiguousarray(frames.transpose(0, 1, 4, 2, 3)).transpose(0, 1, 3, 4, 2))), scaled)  # planes
+        assert not torch.equal(policy(w, torch.from_numpy(255 - frames)), scaled)  # the check can fail

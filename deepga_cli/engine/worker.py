@@ -236,6 +236,7 @@ class EpisodeRunner:
         self.max_rows = play_rows(arch, device, min(sizes))  # individuals in play per lane, at most
         self.cache = None if table is None else ParentCache(arch, table, capacity=64, threads=1)  # None: weights only
         self.policy = BatchedPolicy(arch, device)
+        self.images = arch.layers[0].kind == "conv"  # the net takes uint8 images unscaled
         self.counts = {"forwards": 0, "rows": 0, "observations": 0}  # forward calls, weight rows read, slots played
         self.lanes = [_Lane(self, env_spec, size, max_frames) for size in sizes]
         self.slots = self.lanes[0].slots  # the one lane's slots on the CPU (recording, tests)
@@ -249,7 +250,10 @@ class EpisodeRunner:
         self.cache.keep_only(parents)
 
     def input(self, obs: torch.Tensor) -> torch.Tensor:
-        """Observations as the network takes them (uint8 images to [0, 1], normalised vectors clipped)."""
+        """Observations as the network takes them: uint8 images as they are (the policy scales them after
+        gathering the first conv's patches, same bits), vectors as float32, normalised and clipped."""
+        if obs.dtype == torch.uint8 and self.images:
+            return obs.to(self.device)
         x = obs_to_input(obs, self.device)
         if self.obs_norm is not None:
             mean, std = self.obs_norm

@@ -88,6 +88,7 @@ RANGEFINDER_ANGLES = np.array([-90.0, -45.0, 0.0, 45.0, 90.0, 180.0])  # degrees
 RANGEFINDER_RANGE = 100.0
 N_SENSORS = 1 + RANGEFINDER_ANGLES.size + 4  # bias, rangefinders, radar slices
 OBS_SIZE = 84  # side of an Image Hard Maze frame, as for Atari
+_PIXEL_STACK = np.dtype("<u4")  # one pixel's 4 stacked frames, byte k = frame k (0 oldest), little-endian everywhere
 
 X, Y, HEADING, SPEED, ANG_VEL = range(5)  # columns of a state array (k, 5), float64
 
@@ -255,9 +256,13 @@ class MazeSlots:
             self._painter = None
             self.obs_shape = (N_SENSORS,)
             self.obs_dtype = np.dtype(np.float32)
-        # images are kept channel-first, so that shifting the stack copies whole frames (HWC: ~40x slower)
-        buf_shape = (4, OBS_SIZE, OBS_SIZE) if self._painter is not None else self.obs_shape
-        self._buf = np.zeros((self.n_slots,) + buf_shape, dtype=self.obs_dtype)
+        if self._painter is not None:
+            # A pixel's 4 stacked frames are the 4 bytes of one little-endian uint32, oldest lowest: shifting the
+            # stack is one shift and one or per pixel, and the bytes are already the net's NHWC layout
+            # (channel-first planes cost a transposing copy per forward, ~0.3 ms per 16 observations).
+            self._buf = np.zeros((self.n_slots, OBS_SIZE, OBS_SIZE), dtype=_PIXEL_STACK)
+        else:
+            self._buf = np.zeros((self.n_slots,) + self.obs_shape, dtype=self.obs_dtype)
 
     @property
     def active(self) -> np.ndarray:
@@ -279,16 +284,12 @@ class MazeSlots:
         if self._painter is None:
             self._buf[idx] = sensors(state)
             return
-        frames = self._painter.frames(state[:, X], state[:, Y])
-        if first:
-            self._buf[idx, :3] = 0
-        else:
-            self._buf[idx, :3] = self._buf[idx, 1:]  # the right side is a copy (fancy index)
-        self._buf[idx, 3] = frames
+        newest = self._painter.frames(state[:, X], state[:, Y]).astype(_PIXEL_STACK) << 24
+        self._buf[idx] = newest if first else (self._buf[idx] >> 8) | newest  # the oldest frame drops out
 
     def _layout(self, buf: np.ndarray) -> np.ndarray:
-        """Observations as callers see them: images (k, 4, 84, 84) seen as (k, 84, 84, 4), a view."""
-        return buf if self._painter is None else buf.transpose(0, 2, 3, 1)
+        """Observations as callers see them: image stacks (k, 84, 84) uint32 seen as (k, 84, 84, 4) uint8, a view."""
+        return buf if self._painter is None else buf.view(np.uint8).reshape(buf.shape + (4,))
 
     def reset_slots(self, slots, seeds) -> np.ndarray:
         """Start a new episode in each of `slots`; other slots are untouched.
@@ -319,7 +320,7 @@ class MazeSlots:
 
         Returns:
             ``(obs, rewards, done, frames)``: obs (n_slots, ...), fresh (images:
-            a transposed view of a fresh array, not C-contiguous, as for Atari);
+            a C-contiguous NHWC view of a fresh array);
             rewards float64; done bool, True on the step that ends a slot's
             episode, after which the slot is idle; frames int64, 1 per active
             slot. Idle slots: 0, False, 0.

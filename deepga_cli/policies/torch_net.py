@@ -130,10 +130,13 @@ class BatchedPolicy:
                 f"got {weights.dtype} {tuple(weights.shape)}"
             )
         want = tuple(self.arch.input_shape)
-        if obs.dtype != torch.float32 or obs.dim() != 2 + len(want) or tuple(obs.shape[2:]) != want:
-            hint = " (uint8 images: pass them through obs_to_input first)" if obs.dtype == torch.uint8 else ""
+        images = self._steps[0].kind == "conv"
+        dtype_ok = obs.dtype == torch.float32 or (images and obs.dtype == torch.uint8)
+        if not dtype_ok or obs.dim() != 2 + len(want) or tuple(obs.shape[2:]) != want:
+            kinds = "float32 or uint8 images" if images else "float32"
+            hint = " (scale them with obs_to_input first)" if obs.dtype == torch.uint8 else ""
             raise ConfigError(
-                f"observations for {self.arch.name!r} must be float32 of shape (K, M, {', '.join(map(str, want))}), "
+                f"observations for {self.arch.name!r} must be {kinds} of shape (K, M, {', '.join(map(str, want))}), "
                 f"got {obs.dtype} {tuple(obs.shape)}{hint}"
             )
         if obs.shape[0] != weights.shape[0]:
@@ -148,7 +151,10 @@ class BatchedPolicy:
 
         Args:
             weights: float32 (K, n_params), row k the flat vector of individual k.
-            obs: float32 (K, M, *arch.input_shape); images NHWC in [0, 1].
+            obs: float32 (K, M, *arch.input_shape); images NHWC in [0, 1], or
+                the uint8 images themselves, taken as `obs_to_input` would
+                scale them (same bits; the first conv gathers its patches
+                before converting, 4x less data to move).
 
         Returns:
             float32 (K, M, n_outputs): row [k, m] is individual k on observation m.
@@ -156,7 +162,7 @@ class BatchedPolicy:
         weights, x = self._check(weights, obs)
         K, M = x.shape[:2]
         if K * M == 0:
-            return x.new_zeros(K, M, self.n_outputs)
+            return x.new_zeros(K, M, self.n_outputs, dtype=torch.float32)
         if K == 1 and not self._alone_ok(x.shape[1]):
             # One matrix alone may take another GEMM path in torch (threaded over its reduction): other
             # bits than the same row inside a batch. Two rows keep every individual's outputs the same
@@ -249,6 +255,8 @@ def _conv(x: torch.Tensor, w: torch.Tensor, b: torch.Tensor, step: _Step, K: int
     sn, sh, sw, _ = x.stride()
     patches = x.as_strided((n, ho, wo, k, k, c), (sn, sh * s, sw * s, sh, sw, 1))
     patches = patches.reshape(K, (n // K) * ho * wo, k * k * c)  # the one copy: im2col
+    if patches.dtype == torch.uint8:  # raw images: the same quotients obs_to_input takes, elementwise
+        patches = patches.to(torch.float32).div_(255.0)
     y = torch.baddbmm(b, patches, w.view(K, k * k * c, step.units))
     return y.view(n, ho, wo, step.units)
 
