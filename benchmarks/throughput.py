@@ -69,7 +69,7 @@ from deepga_cli.engine.config import RunOptions, TrainConfig  # noqa: E402
 from deepga_cli.engine.worker import play_rows  # noqa: E402
 from deepga_cli.envs import env_info, resolve_env  # noqa: E402
 from deepga_cli.policies.registry import atari_large  # noqa: E402
-from deepga_cli.policies.torch_net import BatchedPolicy, module_from_flat, obs_to_input  # noqa: E402
+from deepga_cli.policies.torch_net import BatchedPolicy, module_from_flat  # noqa: E402
 
 PAPER_PER_CORE = 360.0  # game frames/s per core of the paper's CPU-only desktop (48 cores, 1B frames in ~16 h)
 FRAMES_PER_STEP = 4  # frame skip of the paper's preprocessing
@@ -136,12 +136,12 @@ def _forward_worker(n_outputs: int, rows: int, m: int, seconds: float, seed: int
     policy = BatchedPolicy(atari_large(n_outputs=n_outputs), device)
     gen = torch.Generator().manual_seed(seed)
     weights = (torch.randn(rows, policy.n_params, generator=gen) * 0.01).to(device)
-    obs = torch.randint(0, 256, (rows, m, 84, 84, 4), generator=gen, dtype=torch.uint8).numpy()
-    with torch.inference_mode():
-        policy.act(weights, obs_to_input(obs, device)).cpu()  # warm-up
+    obs = torch.randint(0, 256, (rows, m, 84, 84, 4), generator=gen, dtype=torch.uint8)
+    with torch.inference_mode():  # uint8 frames go in as the worker passes them (the net scales its patches)
+        policy.act(weights, obs.to(device)).cpu()  # warm-up
         n, t0 = 0, time.perf_counter()
         while time.perf_counter() - t0 < seconds:
-            policy.act(weights, obs_to_input(obs, device)).cpu()  # input upload and action download included
+            policy.act(weights, obs.to(device)).cpu()  # input upload and action download included
             n += rows * m
     return n, time.perf_counter() - t0
 
