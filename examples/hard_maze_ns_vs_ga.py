@@ -17,6 +17,9 @@ the README), GA-NS and the GA side by side, one worker each:
     python examples/hard_maze_ns_vs_ga.py --preset image-hard-maze-small --runs 2 --jobs 2 --out runs/image-maze-small
 
 Extra options go to `deepga train` unchanged (e.g. `--sigma 0.02`).
+`--extend` continues runs already in `--out` (`deepga resume RUN --generations
+G`) instead of training them anew, so a budget can grow without replaying what
+was played; `--seeds 2,3` picks seeds (default 0 .. runs-1).
 """
 
 from __future__ import annotations
@@ -68,12 +71,32 @@ def furthest(folder: Path) -> tuple[int, int | None, list[int]]:
     return best, at, counts
 
 
-def train(out: Path, preset: str, algo: str, seed: int, generations: int | None, extra: list[str]) -> dict:
+RESUME_OPTIONS = ("--workers", "--slots", "--device", "--cache-dir")  # the run's config keeps everything else
+
+
+def _resume_options(extra: list[str]) -> list[str]:
+    """The options of `extra` that `deepga resume` takes too (each with its value)."""
+    out = []
+    for i, arg in enumerate(extra):
+        name = arg.split("=", 1)[0]
+        if name in RESUME_OPTIONS:
+            out += [arg] if "=" in arg else extra[i : i + 2]
+    return out
+
+
+def train(out: Path, preset: str, algo: str, seed: int, generations: int | None, extra: list[str],
+          extend: bool = False) -> dict:
     folder = out / f"{algo}-seed{seed}"
-    cmd = [sys.executable, "-m", "deepga_cli", "train", "--preset", preset, "--algo", algo, "--seed", str(seed),
-           "--frames", "1e12", "--out", str(folder), "--force", "--quiet", "--test-episodes", "0", *extra]
-    if generations is not None:
-        cmd += ["--generations", str(generations)]
+    if extend and (folder / "checkpoint.dga").exists():
+        if generations is None:
+            raise SystemExit("--extend needs --generations: the new generation limit of the runs it continues")
+        cmd = [sys.executable, "-m", "deepga_cli", "resume", str(folder), "--generations", str(generations), "--quiet",
+               *_resume_options(extra)]
+    else:
+        cmd = [sys.executable, "-m", "deepga_cli", "train", "--preset", preset, "--algo", algo, "--seed", str(seed),
+               "--frames", "1e12", "--out", str(folder), "--force", "--quiet", "--test-episodes", "0", *extra]
+        if generations is not None:
+            cmd += ["--generations", str(generations)]
     t0 = time.perf_counter()
     subprocess.run(cmd, check=True, stdout=subprocess.DEVNULL)
     log = [json.loads(line) for line in (folder / "log.jsonl").read_text().splitlines()]
@@ -97,6 +120,9 @@ def main() -> None:
     ap.add_argument("--algos", default="ns,ga")
     ap.add_argument("--jobs", type=int, default=1,
                     help="trainings at once; above 1 each gets --workers 1 (unless given), seeds interleaved by algo")
+    ap.add_argument("--seeds", default=None, help="comma-separated seeds (default: 0 .. runs-1)")
+    ap.add_argument("--extend", action="store_true",
+                    help="continue the runs already in --out to --generations instead of training them anew")
     ap.add_argument("--summary-only", action="store_true", help="Summarise the results files in --out, train nothing.")
     args, extra = ap.parse_known_args()
     args.out.mkdir(parents=True, exist_ok=True)
@@ -104,13 +130,20 @@ def main() -> None:
     generations = args.generations if args.generations is not None else DEFAULT_GENERATIONS.get(args.preset)
     if args.jobs > 1 and "--workers" not in extra:
         extra = [*extra, "--workers", "1"]
+    seeds = [int(s) for s in args.seeds.split(",")] if args.seeds else list(range(args.runs))
     results = []
     if args.summary_only:
-        results = [json.loads(line) for f in sorted(args.out.glob("*.jsonl")) for line in f.read_text().splitlines()]
+        latest = {}  # (algo, seed) -> its latest result: an extended run supersedes its shorter self
+        for f in sorted(args.out.glob("results-*.jsonl")):
+            for line in f.read_text().splitlines():
+                r = json.loads(line)
+                latest[r["algo"], r["seed"]] = r
+        results = sorted(latest.values(), key=lambda r: (r["algo"], r["seed"]))
     else:
-        order = [(algo, seed) for seed in range(args.runs) for algo in algos]  # NS and GA of one seed side by side
+        order = [(algo, seed) for seed in seeds for algo in algos]  # NS and GA of one seed side by side
         with ThreadPoolExecutor(max(1, args.jobs)) as pool:
-            futures = [pool.submit(train, args.out, args.preset, algo, seed, generations, extra) for algo, seed in order]
+            futures = [pool.submit(train, args.out, args.preset, algo, seed, generations, extra, args.extend)
+                       for algo, seed in order]
             for future in futures:
                 r = future.result()
                 results.append(r)
