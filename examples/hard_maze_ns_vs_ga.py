@@ -14,7 +14,7 @@ not the elite's distance, is where GA-NS and the GA differ.
 The Image Hard Maze at a 2-core scale (`image-hard-maze-small`: conv-tiny, see
 the README), GA-NS and the GA side by side, one worker each:
 
-    python examples/hard_maze_ns_vs_ga.py --preset image-hard-maze-small --runs 2 --jobs 2 --out runs/image-maze-small
+    python examples/hard_maze_ns_vs_ga.py --preset image-hard-maze-small --runs 2 --jobs 2 --slots 128 --out runs/image-maze-small
 
 Extra options go to `deepga train` unchanged (e.g. `--sigma 0.02`).
 `--extend` continues runs already in `--out` (`deepga resume RUN --generations

@@ -36,13 +36,13 @@ PRESETS = {
         noise_length=4_000_000,
     ),
     # The Image Hard Maze at a 2-core scale: the same 84x84x4 images and 400-step episodes, GA-NS with the
-    # 27,754-parameter conv-tiny net, N = 50 + 1, T = 10, sigma = 0.05, k = 25; 100 generations of
-    # 50 x 400 steps, 17-28 minutes per run with two runs side by side on 2 cores. Seeds 0-1 (README):
-    # no run reached the goal, every elite ended in Trap 2 (39.0); GA-NS kept about half its offspring
-    # east of the centre wall, the GA 8%.
+    # 27,754-parameter conv-tiny net, N = 100 + 1, T = 10, sigma = 0.05, k = 25 (the sensor preset's search);
+    # 400 generations of 100 x 400 steps, ~27 minutes per run with GA-NS and the GA side by side on 2 cores
+    # (--slots 128). Seeds 0-1 (README): GA-NS got offspring into the top corridor, the GA none past the
+    # middle corridor; no run reached the goal, every elite ended in Trap 2 (39.0).
     "image-hard-maze-small": TrainConfig(
-        env="ImageHardMaze", algo="ns", arch="conv-tiny", population=50, truncation=10, sigma=0.05,
-        elite_candidates=1, elite_episodes=0, frames=10**12, generations=100, max_episode_frames=400,
+        env="ImageHardMaze", algo="ns", arch="conv-tiny", population=100, truncation=10, sigma=0.05,
+        elite_candidates=1, elite_episodes=0, frames=10**12, generations=400, max_episode_frames=400,
         noise_length=4_000_000,
     ),
     # SI "Humanoid locomotion": N = 12,500 + 1, T = 625, sigma 0.00224 annealed to 0.001 after
