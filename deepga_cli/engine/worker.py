@@ -236,7 +236,6 @@ class EpisodeRunner:
         self.max_rows = play_rows(arch, device, min(sizes))  # individuals in play per lane, at most
         self.cache = None if table is None else ParentCache(arch, table, capacity=64, threads=1)  # None: weights only
         self.policy = BatchedPolicy(arch, device)
-        self.images = arch.layers[0].kind == "conv"  # the net takes uint8 images unscaled
         self.counts = {"forwards": 0, "rows": 0, "observations": 0}  # forward calls, weight rows read, slots played
         self.lanes = [_Lane(self, env_spec, size, max_frames) for size in sizes]
         self.slots = self.lanes[0].slots  # the one lane's slots on the CPU (recording, tests)
@@ -252,7 +251,7 @@ class EpisodeRunner:
     def input(self, obs: torch.Tensor) -> torch.Tensor:
         """Observations as the network takes them: uint8 images as they are (the policy scales them after
         gathering the first conv's patches, same bits), vectors as float32, normalised and clipped."""
-        if obs.dtype == torch.uint8 and self.images:
+        if obs.dtype == torch.uint8 and self.policy.takes_images:
             return obs.to(self.device)
         x = obs_to_input(obs, self.device)
         if self.obs_norm is not None:

@@ -115,6 +115,7 @@ class BatchedPolicy:
         self.n_params = arch.n_params
         self.n_outputs = arch.n_outputs
         self._steps = _plan(arch)
+        self.takes_images = self._steps[0].kind == "conv"  # uint8 frames may go in unscaled (see `forward`)
 
     def __repr__(self) -> str:
         return f"BatchedPolicy({self.arch.name!r}, {self.n_params} params, device={str(self.device)!r})"
@@ -130,10 +131,9 @@ class BatchedPolicy:
                 f"got {weights.dtype} {tuple(weights.shape)}"
             )
         want = tuple(self.arch.input_shape)
-        images = self._steps[0].kind == "conv"
-        dtype_ok = obs.dtype == torch.float32 or (images and obs.dtype == torch.uint8)
+        dtype_ok = obs.dtype == torch.float32 or (self.takes_images and obs.dtype == torch.uint8)
         if not dtype_ok or obs.dim() != 2 + len(want) or tuple(obs.shape[2:]) != want:
-            kinds = "float32 or uint8 images" if images else "float32"
+            kinds = "float32 or uint8 images" if self.takes_images else "float32"
             hint = " (scale them with obs_to_input first)" if obs.dtype == torch.uint8 else ""
             raise ConfigError(
                 f"observations for {self.arch.name!r} must be {kinds} of shape (K, M, {', '.join(map(str, want))}), "
