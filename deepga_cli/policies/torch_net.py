@@ -75,6 +75,11 @@ def _plan(arch: Architecture) -> tuple[_Step, ...]:
     return tuple(steps)
 
 
+def _scale_uint8(t: torch.Tensor) -> torch.Tensor:
+    """uint8 pixels as float32 in [0, 1]; the one definition, so frames scaled before or inside the net agree bit for bit."""
+    return t.to(torch.float32).div_(255.0)  # division, not * (1/255): the exact quotient
+
+
 def obs_to_input(obs, device="cpu") -> torch.Tensor:
     """Observations as the network takes them: uint8 images become float32 in [0, 1].
 
@@ -88,7 +93,7 @@ def obs_to_input(obs, device="cpu") -> torch.Tensor:
     """
     t = torch.as_tensor(obs).to(device)
     if t.dtype == torch.uint8:
-        return t.to(torch.float32).div_(255.0)  # division, not * (1/255): the exact quotient
+        return _scale_uint8(t)
     if not t.dtype.is_floating_point:
         raise ConfigError(f"observations must be uint8 images or floats, got {t.dtype}; scale them to [0, 1] first")
     return t.to(torch.float32)
@@ -255,8 +260,8 @@ def _conv(x: torch.Tensor, w: torch.Tensor, b: torch.Tensor, step: _Step, K: int
     sn, sh, sw, _ = x.stride()
     patches = x.as_strided((n, ho, wo, k, k, c), (sn, sh * s, sw * s, sh, sw, 1))
     patches = patches.reshape(K, (n // K) * ho * wo, k * k * c)  # the one copy: im2col
-    if patches.dtype == torch.uint8:  # raw images: the same quotients obs_to_input takes, elementwise
-        patches = patches.to(torch.float32).div_(255.0)
+    if patches.dtype == torch.uint8:  # raw images: scaled elementwise, as obs_to_input scales them
+        patches = _scale_uint8(patches)
     y = torch.baddbmm(b, patches, w.view(K, k * k * c, step.units))
     return y.view(n, ho, wo, step.units)
 
