@@ -254,6 +254,49 @@ def test_image_observation_layout():
     assert not np.array_equal(frames[0], frames[4])  # the robot moved
 
 
+def test_image_slots_stack_each_slots_own_frames():
+    # Many slots, some idle and some reset mid-way in a shuffled order: every slot's observation must be the
+    # frames ObsPainter draws at that slot's last 4 positions (zeros before its first frame).
+    from deepga_cli.envs.maze_render import ObsPainter
+
+    painter, n = ObsPainter(), 5
+    slots = MazeSlots("image-hard-maze", n)
+    rng = np.random.default_rng(8)
+    history = {s: [] for s in range(n)}  # slot -> frames since its latest reset
+
+    def check(obs):
+        for s in np.flatnonzero(slots.active):
+            want = np.zeros((84, 84, 4), np.uint8)
+            last = history[s][-4:]
+            want[..., 4 - len(last):] = np.stack(last, axis=-1)
+            np.testing.assert_array_equal(obs[s], want)
+
+    def frame(s):
+        x, y = slots.state[s, :2]
+        return painter.frames(np.array([x]), np.array([y]))[0]
+
+    first = slots.reset_slots(np.array([3, 0, 1]), np.array([0, 0, 0]))  # slots 2 and 4 idle
+    for s in (3, 0, 1):
+        history[s] = [frame(s)]
+    np.testing.assert_array_equal(first[0], np.concatenate([np.zeros((84, 84, 3), np.uint8), history[3][0][..., None]], -1))
+    for t in range(12):
+        obs, *_ = slots.step(rng.uniform(-1, 1, (n, 2)))
+        for s in np.flatnonzero(slots.active):
+            history[s].append(frame(s))
+        check(obs)
+        if t == 5:
+            slots.reset_slots(np.array([4, 1, 2]), np.array([0, 0, 0]))  # a restart among fresh ones, shuffled
+            for s in (4, 1, 2):
+                history[s] = [frame(s)]
+        if t == 9:
+            order = np.array([2, 0, 4, 1, 3])  # every slot, not in order
+            got = slots.reset_slots(order, np.zeros(n, np.int64))
+            for s in order:
+                history[s] = [frame(s)]
+            check(dict(zip(order.tolist(), got)))
+    assert slots.active.all()
+
+
 def test_render_and_geometry():
     env = ImageHardMazeEnv(render_mode="rgb_array", render_scale=2)
     env.reset()

@@ -89,6 +89,7 @@ RANGEFINDER_RANGE = 100.0
 N_SENSORS = 1 + RANGEFINDER_ANGLES.size + 4  # bias, rangefinders, radar slices
 OBS_SIZE = 84  # side of an Image Hard Maze frame, as for Atari
 _PIXEL_STACK = np.dtype("<u4")  # one pixel's 4 stacked frames, byte k = frame k (0 oldest), little-endian everywhere
+_BELOW_TOP = _PIXEL_STACK.type(0x00FF_FFFF)  # the 3 older frames of a pixel stack
 
 X, Y, HEADING, SPEED, ANG_VEL = range(5)  # columns of a state array (k, 5), float64
 
@@ -247,9 +248,11 @@ class MazeSlots:
         self._active = np.zeros(self.n_slots, dtype=bool)
         self._closed = False
         if game == "image-hard-maze":
-            from deepga_cli.envs.maze_render import ObsPainter  # imports this module
+            from deepga_cli.envs.maze_render import ROBOT_VALUE, ObsPainter  # imports this module
 
             self._painter = ObsPainter()
+            self._static_top = self._painter.static.astype(_PIXEL_STACK) << 24  # the maze as the newest frame
+            self._robot_top = _PIXEL_STACK.type(ROBOT_VALUE) << 24
             self.obs_shape: tuple[int, ...] = (OBS_SIZE, OBS_SIZE, 4)
             self.obs_dtype = np.dtype(np.uint8)
         else:
@@ -284,8 +287,19 @@ class MazeSlots:
         if self._painter is None:
             self._buf[idx] = sensors(state)
             return
-        newest = self._painter.frames(state[:, X], state[:, Y]).astype(_PIXEL_STACK) << 24
-        self._buf[idx] = newest if first else (self._buf[idx] >> 8) | newest  # the oldest frame drops out
+        # The newest frame is the top byte: the static maze, then the robot over it. In place on the whole
+        # buffer when every slot moves (the usual step), so no temporary frames are made.
+        whole = idx.size == self.n_slots and bool((idx[1:] > idx[:-1]).all())  # every slot, in order
+        buf = self._buf if whole else self._buf[idx]
+        if first:
+            buf[...] = self._static_top
+        else:
+            buf >>= 8  # the oldest frame drops out
+            buf |= self._static_top
+        pixels = self._painter.robot_pixels(state[:, X], state[:, Y])
+        buf[pixels] = (buf[pixels] & _BELOW_TOP) | self._robot_top
+        if not whole:
+            self._buf[idx] = buf
 
     def _layout(self, buf: np.ndarray) -> np.ndarray:
         """Observations as callers see them: image stacks (k, 84, 84) uint32 seen as (k, 84, 84, 4) uint8, a view."""

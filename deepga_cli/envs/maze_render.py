@@ -70,17 +70,25 @@ def segments_mask(raster: Raster, segments: np.ndarray, half_width_px: float) ->
     return mask
 
 
-def paint_disks(images: np.ndarray, which: np.ndarray, cx: np.ndarray, cy: np.ndarray, radius_px: float, value) -> None:
-    """Fill a disk per entry: in images[which[i]], centre (cx[i], cy[i]) px; pixels whose centre is inside get `value`."""
-    which, cx, cy = np.asarray(which), np.asarray(cx, np.float64), np.asarray(cy, np.float64)
-    height, width = images.shape[1:3]
+def disk_pixels(cx, cy, radius_px: float, height: int, width: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The pixels of one disk per entry i, centre (cx[i], cy[i]) px: those whose centre is inside and on the image.
+
+    Returns (i, rows, cols), three int64 arrays with one element per pixel.
+    """
+    cx, cy = np.asarray(cx, np.float64), np.asarray(cy, np.float64)
     offsets = np.arange(-int(np.ceil(radius_px)) - 1, int(np.ceil(radius_px)) + 2)
     cols = np.floor(cx).astype(np.int64)[:, None] + offsets  # (k, P): a square patch around each centre
     rows = np.floor(cy).astype(np.int64)[:, None] + offsets
     inside = ((cols + 0.5 - cx[:, None]) ** 2)[:, None, :] + ((rows + 0.5 - cy[:, None]) ** 2)[:, :, None] <= radius_px**2
     inside &= ((rows >= 0) & (rows < height))[:, :, None] & ((cols >= 0) & (cols < width))[:, None, :]
     k, i, j = np.nonzero(inside)
-    images[which[k], rows[k, i], cols[k, j]] = value
+    return k, rows[k, i], cols[k, j]
+
+
+def paint_disks(images: np.ndarray, which: np.ndarray, cx: np.ndarray, cy: np.ndarray, radius_px: float, value) -> None:
+    """Fill a disk per entry: in images[which[i]], centre (cx[i], cy[i]) px; pixels whose centre is inside get `value`."""
+    k, rows, cols = disk_pixels(cx, cy, radius_px, *images.shape[1:3])
+    images[np.asarray(which)[k], rows, cols] = value
 
 
 class ObsPainter:
@@ -94,9 +102,13 @@ class ObsPainter:
     def frames(self, x: np.ndarray, y: np.ndarray) -> np.ndarray:
         """uint8 (n, 84, 84): one frame per robot at (x[i], y[i])."""
         out = np.repeat(self.static[None], len(x), axis=0)
-        cx, cy = self.raster.to_px(x, y)
-        paint_disks(out, np.arange(len(x)), cx, cy, self.radius_px, ROBOT_VALUE)
+        out[self.robot_pixels(x, y)] = ROBOT_VALUE
         return out
+
+    def robot_pixels(self, x: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(i, rows, cols) of every pixel the robots at (x[i], y[i]) cover: where frame i gets ROBOT_VALUE."""
+        cx, cy = self.raster.to_px(x, y)
+        return disk_pixels(cx, cy, self.radius_px, *self.static.shape)
 
 
 def _static_obs(raster: Raster) -> np.ndarray:
