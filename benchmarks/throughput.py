@@ -30,8 +30,11 @@ net and Frostbite, with W processes (default: one per core):
 Printed: (c) per core, efficiency = (c) / (1 / (1/a + 1/b)), speedup (c) / (d),
 (c) per core against the paper's ~360 game frames/s per core (720 CPUs, 1B
 frames in ~1 h; 48 cores, ~16 h), memory per worker, with the targets of
-issue 4 beside them. The load average is printed before and after: on a
-shared machine other jobs distort every wall-clock figure.
+issue 4 beside them, and the ceilings (a) and (b) set on this machine (an
+evaluator must emulate every frame and forward every step, so per core and
+over (d) nothing exceeds 1 / (1/a + 1/b) on CPUs, min(a, b) with a GPU). The load average is printed
+before and after, and each part's CPU steal (/proc/stat: time the hypervisor
+gave other guests): on a shared machine they distort every wall-clock figure.
 
     python benchmarks/throughput.py [--workers 2] [--seconds 20] [--population 40] [--generations 3]
 
@@ -81,6 +84,21 @@ def _machine() -> str:
                  platform.processor())
     gpu = f", GPU {torch.cuda.get_device_name(0)}" if torch.cuda.is_available() else ""
     return f"{os.cpu_count()} logical CPUs ({model}){gpu}, torch {torch.__version__}, Python {platform.python_version()}"
+
+
+def _cpu_times() -> tuple[int, int]:
+    """(all, steal) CPU ticks since boot from /proc/stat; (0, 0) where there is none."""
+    try:
+        fields = [int(v) for v in open("/proc/stat").readline().split()[1:]]
+    except (OSError, ValueError):
+        return 0, 0
+    return sum(fields[:8]), fields[7] if len(fields) > 7 else 0  # user .. steal (guest time is inside user)
+
+
+def _steal_since(before: tuple[int, int]) -> str:
+    """The share of CPU time the hypervisor gave to other guests since `before` (a shared VM's noise)."""
+    total, steal = (now - then for now, then in zip(_cpu_times(), before))
+    return f"steal {100 * steal / total:.0f}%" if total > 0 else "steal n/a"
 
 
 def _parallel(fn, args_list):
@@ -277,11 +295,13 @@ def main() -> None:
     print(f"net: atari-large ({atari_large(n_outputs=n_outputs).n_params:,} parameters), {args.game}, {SLOTS} slots per worker")
     a = b = c = d = None
     if "a" not in skip:
+        t0 = _cpu_times()
         lim = emulator_limit(args.game, w, args.seconds)
         a = max(lim.values())
         print(f"(a) emulator limit, random actions with refills: SnapshotSlots x {w} processes {lim['snapshot']:,.0f}"
-              f" game frames/s; ale-py vector env ({w} threads) {lim['vector']:,.0f}; a = {a:,.0f}")
+              f" game frames/s; ale-py vector env ({w} threads) {lim['vector']:,.0f}; a = {a:,.0f} ({_steal_since(t0)})")
     if "b" not in skip:
+        t0 = _cpu_times()
         rows = play_rows(atari_large(n_outputs=n_outputs), args.device, SLOTS)
         fwd = forward_limit(n_outputs, w, args.seconds, rows, 1, args.device)
         b = fwd * FRAMES_PER_STEP
@@ -291,19 +311,22 @@ def main() -> None:
         print(f"(b) forward limit, {where}, {rows} individuals in play per worker (deepga's `play_rows`) x M=1:"
               f" {fwd:,.0f} forwards/s = {b:,.0f} game frames/s; {SLOTS} individuals per worker {wide:,.0f}/s"
               f" ({fwd / wide:.2f}x slower); with M=8 episodes per individual {shared:,.0f} observations/s"
-              f" ({shared / fwd:.2f}x)")
+              f" ({shared / fwd:.2f}x) ({_steal_since(t0)})")
     if a and b:
         print(f"    combined limit 1 / (1/a + 1/b) = {1 / (1 / a + 1 / b):,.0f} game frames/s")
     if "c" not in skip:
+        t0 = _cpu_times()
         r = end_to_end(args)
         c = r["steady"]
         print(f"(c) deepga end to end, N = {args.population} + 1, T = {args.truncation}, {args.candidates} candidates x"
               f" {args.elite_episodes} episodes, group {args.group}: {c:,.0f} game frames/s over generations 2..{len(r['frames'])}"
               f" ({r['overall']:,.0f} including start-up); generations {r['frames']} frames in {r['gen_s']} s;"
-              f" worker private memory peak {r['worker_mb']:,.0f} MB")
+              f" worker private memory peak {r['worker_mb']:,.0f} MB ({_steal_since(t0)})")
     if "d" not in skip:
+        t0 = _cpu_times()
         d = naive(args.game, w, args.seconds)
-        print(f"(d) naive baseline, gymnasium env + one torch module forward per step, {w} processes: {d:,.0f} game frames/s")
+        print(f"(d) naive baseline, gymnasium env + one torch module forward per step, {w} processes: {d:,.0f} game frames/s"
+              f" ({_steal_since(t0)})")
     print(f"load average after {os.getloadavg()[0]:.2f}")
     print("summary (targets of issue 4 in brackets):")
     if c:
@@ -315,6 +338,10 @@ def main() -> None:
         print(f"  memory per worker beyond the shared noise table: {r['worker_mb'] / 1024:.2f} GB [<= 1.5 GB]")
         if a and args.device != "cpu":
             print(f"  GPU: end to end / emulator-only rate: {c / a:.2f} [>= 0.85]")
+    if a and b:  # what no evaluator here can beat: it emulates every frame and forwards every step
+        limit = 1 / (1 / a + 1 / b) if args.device == "cpu" else min(a, b)  # a GPU forwards while the CPUs emulate
+        print(f"  ceilings here, from (a) and (b): per core {limit / w:,.0f} = {limit / w / PAPER_PER_CORE:.2f}x the paper"
+              + (f"; over the naive baseline {limit / d:.1f}x (the emulator alone: {a / d:.1f}x)" if d else ""))
 
 
 if __name__ == "__main__":
