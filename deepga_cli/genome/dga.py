@@ -6,16 +6,13 @@ many genomes as a forest of shared mutation nodes plus the training loop's
 state, for exact resume.  A derived genome (paper SI, smaller seeds) is
 stored as its child indices and read back with its offsets recomputed;
 `compress` writes the smallest file that decodes to the same weights.  Every
-way a file can be wrong raises its own `DgaError` subclass; nothing here
-executes code from a file.
+way a file can be wrong raises its own `DgaError` subclass (the schema rules
+are in `dga_schema`); nothing here executes code from a file.
 """
 
 from __future__ import annotations
 
 import hashlib
-import json
-import math
-import struct
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -28,7 +25,6 @@ from deepga_cli.errors import (
     DgaBodyError,
     DgaChecksumError,
     DgaError,
-    DgaHeaderError,
     DgaHeaderTooLargeError,
     DgaSeedRangeError,
     DgaTrailingBytesError,
@@ -47,28 +43,33 @@ from deepga_cli.genome.encoding import (
     rice_best_k,
     rice_decode,
     rice_encode,
-    rice_k,
     sigma_json,
-    unpack_bits,
 )
-from deepga_cli.genome.genome import Genome, f32, sigma_runs
+from deepga_cli.genome.dga_schema import (
+    DERIVED_CHAIN,
+    DIGEST,
+    DTYPES,
+    FLAG_DEFLATE,
+    KIND_GENOME,
+    KIND_POPULATION,
+    MAGIC,
+    MAX_HEADER,
+    NO_PARENT,
+    PREAMBLE,
+    SEED_DTYPES,
+    VERSION,
+    array_declarations,
+    body_array,
+    check_header,
+    header_sigma_runs,
+    obs_norm_arrays,
+    parse_header,
+    rice_param,
+    short,
+    split_body,
+)
+from deepga_cli.genome.genome import Genome, sigma_runs
 from deepga_cli.genome.noise import NoiseIdentity
-
-MAGIC = b"\x89DGA\r\n\x1a\n"
-VERSION = 1
-KIND_GENOME, KIND_POPULATION = 1, 2
-FLAG_DEFLATE = 1
-PREAMBLE = struct.Struct("<8sHBBI")  # magic, version, kind, flags, header_len: 16 bytes
-DIGEST = 32
-MAX_HEADER = 1 << 20
-NO_PARENT = 0xFFFFFFFF
-DERIVED_CHAIN = derived.DOMAIN.decode()  # "deepga-derived-v1", the only chain of format v1
-DTYPES = {"<u1": 1, "<u4": 4, "<u8": 8, "<i8": 8, "<f4": 4, "<f8": 8}
-TOP_KEYS = {
-    KIND_GENOME: {"format", "noise", "arch", "env", "arrays", "sigmas", "derived", "obs_norm", "meta"},
-    KIND_POPULATION: {"format", "noise", "arch", "env", "arrays", "obs_norm", "meta", "state"},
-}
-
 
 @dataclass(frozen=True)
 class GenomeFile:
@@ -99,14 +100,6 @@ class PopulationFile:
 
 
 # --- helpers ---------------------------------------------------------------
-
-
-def _array_size(dtype: str, shape) -> int:
-    count = math.prod(shape)
-    if dtype in DTYPES:
-        return count * DTYPES[dtype]
-    k = int(dtype.split(":", 1)[1])
-    return -(-count * k // 8)
 
 
 def _seed_bits(noise: NoiseIdentity) -> int:
@@ -222,7 +215,7 @@ def dumps_population(pf: PopulationFile, deflate: bool = True) -> bytes:
         a = np.ascontiguousarray(a)
         dt = a.dtype.newbyteorder("<").str.replace("|", "<")  # numpy spells one-byte types "|u1"
         if dt not in DTYPES:
-            raise ValueError(f"array {_short(name)}: dtype {a.dtype} cannot be stored")
+            raise ValueError(f"array {short(name)}: dtype {a.dtype} cannot be stored")
         arrays.append({"name": name, "dtype": dt, "shape": list(a.shape)})
         body.append(a.astype(dt).tobytes())
     header = _common_header(pf.noise, pf.arch, pf.env, pf.meta, pf.obs_mean, pf.obs_std, arrays, body)
@@ -241,192 +234,8 @@ def write(path, obj: GenomeFile | PopulationFile, **kw) -> bytes:
 
 # --- reading ---------------------------------------------------------------
 # Phases follow the spec's error order: preamble, checksum, header (deflate,
-# UTF-8, JSON, schema, sigma runs), architecture, body, trailing bytes.
-
-SEED_DTYPES = ("<u4",) + tuple(f"bits:{k}" for k in range(1, 33))
-HEX_DIGITS = frozenset("0123456789abcdef")
-
-
-def _is_int(x) -> bool:
-    return isinstance(x, int) and not isinstance(x, bool)
-
-
-def _dtype_ok(dtype) -> bool:
-    if not isinstance(dtype, str):
-        return False
-    if dtype in DTYPES:
-        return True
-    kind, _, k = dtype.partition(":")
-    return kind == "bits" and k.isascii() and k.isdigit() and str(int(k)) == k and 1 <= int(k) <= 32
-
-
-def _short(x, limit: int = 120) -> str:
-    """`repr(x)` cut to `limit` characters, for quoting a bad header value in one line."""
-    r = repr(x)
-    return r if len(r) <= limit else r[: limit - 3] + "..."
-
-
-def _no_constant(name):
-    raise ValueError(f"{name} is not allowed")
-
-
-def _parse_header(raw: bytes, kind: int) -> dict:
-    try:
-        header = json.loads(raw.decode("utf-8"), parse_constant=_no_constant)
-    except UnicodeDecodeError as e:
-        raise DgaHeaderError(f"header is not UTF-8 ({e.reason} at byte {e.start})") from None
-    except RecursionError:
-        raise DgaHeaderError("header JSON is nested too deeply to be a .dga header") from None
-    except ValueError as e:
-        raise DgaHeaderError(f"header is not valid JSON ({e})") from None
-    if not isinstance(header, dict):
-        raise DgaHeaderError(f"header must be a JSON object, got {type(header).__name__}")
-    unknown = set(header) - TOP_KEYS[kind]
-    if unknown:
-        raise DgaHeaderError(f"header has unknown keys {_short(sorted(unknown))} (rule: a new key is a new version)")
-    required = {"format", "noise", "arch", "env", "arrays"} | ({"sigmas"} if kind == KIND_GENOME else set())
-    missing = required - set(header)
-    if missing:
-        raise DgaHeaderError(f"header lacks required keys {sorted(missing)}")
-    if header["format"] != "dga/1":
-        raise DgaHeaderError(f"header format must be 'dga/1', got {_short(header['format'])}")
-    return header
-
-
-def _declarations(header: dict) -> list[tuple[str, str, tuple[int, ...], int]]:
-    """The declared arrays as (name, dtype, shape, bytes), in body order."""
-    arrays = header["arrays"]
-    if not isinstance(arrays, list):
-        raise DgaHeaderError("header 'arrays' must be a list")
-    out, names = [], set()
-    for a in arrays:
-        ok = (
-            isinstance(a, dict)
-            and set(a) == {"name", "dtype", "shape"}
-            and isinstance(a["name"], str)
-            and _dtype_ok(a["dtype"])
-            and isinstance(a["shape"], list)
-            and all(_is_int(x) and x >= 0 for x in a["shape"])
-        )
-        if not ok:
-            raise DgaHeaderError(f"array declaration {_short(a)} is malformed (see formats/dga.md, Body)")
-        if a["name"] in names:
-            raise DgaHeaderError(f"array {_short(a['name'])} is declared twice (rule: names MUST be unique)")
-        names.add(a["name"])
-        out.append((a["name"], a["dtype"], tuple(a["shape"]), _array_size(a["dtype"], a["shape"])))
-    return out
-
-
-def _noise(d) -> NoiseIdentity:
-    ok = (
-        isinstance(d, dict)
-        and set(d) == {"generator", "seed", "length", "sha256"}
-        and isinstance(d["generator"], str)
-        and _is_int(d["seed"]) and 0 <= d["seed"] < 2**32
-        and _is_int(d["length"]) and 1 <= d["length"] <= 2**32
-        and isinstance(d["sha256"], str) and len(d["sha256"]) == 64 and set(d["sha256"]) <= HEX_DIGITS
-    )
-    if not ok:
-        raise DgaHeaderError(
-            f"noise identity {_short(d)} is malformed: it needs generator (str), seed (int in [0, 2^32)),"
-            " length (int in [1, 2^32]) and sha256 (64 lowercase hex digits)"
-        )
-    return NoiseIdentity(d["generator"], d["seed"], d["length"], d["sha256"])
-
-
-def _check_header(header: dict) -> NoiseIdentity:
-    """Schema checks on everything but the architecture; returns the noise identity."""
-    noise = _noise(header["noise"])
-    env = header["env"]
-    if not (isinstance(env, dict) and isinstance(env.get("id"), str) and isinstance(env.get("profile"), str)):
-        raise DgaHeaderError(f"env must be an object with string 'id' and 'profile', got {_short(env)}")
-    for key in ("meta", "state"):
-        if key in header and not isinstance(header[key], dict):
-            raise DgaHeaderError(f"{key} must be a JSON object, got {type(header[key]).__name__}")
-    if "derived" in header:
-        _rice_k(header["derived"])  # the schema; the Rice stream itself is body
-    if "obs_norm" in header:
-        norm = header["obs_norm"]
-        if not (isinstance(norm, dict) and set(norm) == {"mean", "std"} and all(isinstance(v, str) for v in norm.values())):
-            raise DgaHeaderError(f"obs_norm must be {{'mean': array name, 'std': array name}}, got {_short(norm)}")
-    return noise
-
-
-def _rice_k(d) -> int:
-    """The Rice parameter of a valid `derived` header value."""
-    ok = isinstance(d, dict) and set(d) == {"chain", "code"} and d["chain"] == DERIVED_CHAIN
-    k = rice_k(d["code"]) if ok else None
-    if k is None:
-        raise DgaHeaderError(f"derived must be {{'chain': {DERIVED_CHAIN!r}, 'code': 'rice:K'}} with K in [0, 31],"
-                             f" got {_short(d)}")
-    return k
-
-
-def _sigma_runs(header: dict, decls, is_derived: bool) -> list[tuple[int, float]]:
-    """The sigma runs as (count, float32 sigma), checked against the declared seed count."""
-    runs = header["sigmas"]
-    rule = "sigmas must be a list of [count >= 1, finite float32 number] runs"
-    if not isinstance(runs, list):
-        raise DgaHeaderError(rule)
-    total, out = 0, []
-    for run in runs:
-        if not (isinstance(run, list) and len(run) == 2 and _is_int(run[0]) and run[0] >= 1):
-            raise DgaHeaderError(f"{rule}; got run {_short(run)}")
-        s = run[1]
-        if not (isinstance(s, (int, float)) and not isinstance(s, bool)):
-            raise DgaHeaderError(f"{rule}; got run {_short(run)}")
-        with np.errstate(over="ignore"):
-            v = f32(float(s)) if abs(s) < 1e300 else math.inf
-        if not math.isfinite(v):
-            raise DgaHeaderError(f"{rule}; sigma {_short(s)} is not a finite float32")
-        total += run[0]
-        out.append((run[0], v))
-    seeds = [d for d in decls if d[0] == "seeds"]
-    if seeds and not is_derived and len(seeds[0][2]) == 1 and seeds[0][2][0] >= 1 and total != seeds[0][2][0] - 1:
-        raise DgaHeaderError(
-            f"sigma runs cover {total:,} mutations but the genome has {seeds[0][2][0] - 1:,}"
-            " (rule: counts sum to the number of mutations)"
-        )
-    return out
-
-
-def _split_body(decls, body: memoryview) -> tuple[dict[str, tuple[str, tuple, memoryview]], int]:
-    """Each declared array's bytes; also the number of body bytes they use."""
-    out, pos = {}, 0
-    for name, dtype, shape, size in decls:
-        if size > len(body) - pos:
-            raise DgaBodyError(f"array {_short(name)} needs {size:,} bytes but only {len(body) - pos:,} remain in the body")
-        out[name] = (dtype, shape, body[pos : pos + size])
-        pos += size
-    return out, pos
-
-
-def _array(parts, name: str, dtypes: tuple, ndim: int | None = None) -> np.ndarray:
-    if name not in parts:
-        raise DgaBodyError(f"required array {_short(name)} is missing")
-    dtype, shape, data = parts[name]
-    if dtype not in dtypes:
-        raise DgaBodyError(f"array {_short(name)} must have dtype in {dtypes}, got {_short(dtype)}")
-    if ndim is not None and len(shape) != ndim:
-        raise DgaBodyError(f"array {_short(name)} must have {ndim} dimension(s), got shape {list(shape)}")
-    if dtype.startswith("bits:"):
-        return unpack_bits(bytes(data), int(dtype[5:]), math.prod(shape)).reshape(shape)
-    a = np.frombuffer(data, dtype=dtype).reshape(shape)
-    if a.dtype.kind == "f" and not np.isfinite(a).all():
-        raise DgaBodyError(f"array {_short(name)} holds non-finite floats (rule: floats MUST be finite)")
-    return a
-
-
-def _obs_norm(header, parts, arch: Architecture):
-    if "obs_norm" not in header:
-        return None, None
-    norm = header["obs_norm"]
-    mean = _array(parts, norm["mean"], ("<f8",), 1).copy()
-    std = _array(parts, norm["std"], ("<f8",), 1).copy()
-    if mean.shape != std.shape or (len(arch.input_shape) == 1 and mean.shape != arch.input_shape):
-        raise DgaBodyError(f"obs_norm arrays have shape {mean.shape}/{std.shape}, input is {arch.input_shape}")
-    return mean, std
-
+# UTF-8, JSON, schema, sigma runs), architecture, body, trailing bytes; the
+# schema rules are in `dga_schema`.
 
 def loads(data: bytes, path: str | None = None) -> GenomeFile | PopulationFile:
     """Parse a .dga file's bytes; raises one DgaError subclass per defect (formats/dga.md)."""
@@ -460,16 +269,16 @@ def _loads(data: memoryview) -> GenomeFile | PopulationFile:
     raw = bytes(data[PREAMBLE.size : PREAMBLE.size + hlen])
     if flags & FLAG_DEFLATE:
         raw = inflate(raw, MAX_HEADER)
-    header = _parse_header(raw, kind)
-    decls = _declarations(header)
-    noise = _check_header(header)
-    runs = _sigma_runs(header, decls, "derived" in header) if kind == KIND_GENOME else None
+    header = parse_header(raw, kind)
+    decls = array_declarations(header)
+    noise = check_header(header)
+    runs = header_sigma_runs(header, decls, "derived" in header) if kind == KIND_GENOME else None
     if not isinstance(header["arch"], dict):
         raise DgaArchitectureError("architecture description must be a JSON object")
     arch = Architecture.from_json(header["arch"])
     body = data[PREAMBLE.size + hlen : n - DIGEST]
-    parts, used = _split_body(decls, body)
-    mean, std = _obs_norm(header, parts, arch)
+    parts, used = split_body(decls, body)
+    mean, std = obs_norm_arrays(header, parts, arch)
     env, meta = header["env"], header.get("meta", {})
     norm_names = set(header.get("obs_norm", {}).values())
     if kind == KIND_GENOME:
@@ -483,22 +292,22 @@ def _loads(data: memoryview) -> GenomeFile | PopulationFile:
 
 
 def _genome(header, parts, runs, norm_names, noise: NoiseIdentity, arch: Architecture) -> Genome:
-    seeds = _array(parts, "seeds", SEED_DTYPES, 1)
+    seeds = body_array(parts, "seeds", SEED_DTYPES, 1)
     if seeds.shape[0] < 1:
         raise DgaBodyError("seeds array is empty: it must hold at least the init offset")
     is_derived = "derived" in header
     extra = set(parts) - {"seeds"} - ({"children"} if is_derived else set()) - norm_names
     if extra:
         allowed = "seeds, children" if is_derived else "seeds"
-        raise DgaBodyError(f"genome file declares unexpected arrays {_short(sorted(extra))} (only {allowed} and obs_norm's)")
+        raise DgaBodyError(f"genome file declares unexpected arrays {short(sorted(extra))} (only {allowed} and obs_norm's)")
     if not is_derived:
         seeds = seeds.tolist()  # the body holds them, so the runs (which sum to their count) are small too
         return Genome(seeds[0], tuple(seeds[1:]), tuple(v for count, v in runs for _ in range(count)))
     if seeds.shape[0] != 1:
         raise DgaBodyError(f"a derived genome's seeds array holds the init offset alone, got {seeds.shape[0]:,} seeds")
-    coded = bytes(_array(parts, "children", ("<u1",), 1))
+    coded = bytes(body_array(parts, "children", ("<u1",), 1))
     count = sum(c for c, _ in runs)  # bounded by the Rice stream before anything is expanded
-    children = rice_decode(coded, _rice_k(header["derived"]), count)
+    children = rice_decode(coded, rice_param(header["derived"]), count)
     modulus = derived.modulus(noise.length, arch.n_params)
     if modulus < 1:
         raise DgaSeedRangeError(f"the network has {arch.n_params:,} parameters but the noise table only"
@@ -509,10 +318,10 @@ def _genome(header, parts, runs, norm_names, noise: NoiseIdentity, arch: Archite
 
 
 def _population(parts, norm_names, noise, arch, env, state, mean, std, meta) -> PopulationFile:
-    parent = _array(parts, "node_parent", ("<u4",), 1)
-    offset = _array(parts, "node_offset", ("<u4",), 1)
-    sigma = _array(parts, "node_sigma", ("<f4",), 1)
-    members = _array(parts, "members", ("<u4",), 1)
+    parent = body_array(parts, "node_parent", ("<u4",), 1)
+    offset = body_array(parts, "node_offset", ("<u4",), 1)
+    sigma = body_array(parts, "node_sigma", ("<f4",), 1)
+    members = body_array(parts, "members", ("<u4",), 1)
     if not (len(parent) == len(offset) == len(sigma)):
         raise DgaBodyError(f"node arrays differ in length ({len(parent)}, {len(offset)}, {len(sigma)})")
     if members.size and int(members.max()) >= len(parent):
@@ -539,7 +348,7 @@ def _population(parts, norm_names, noise, arch, env, state, mean, std, meta) -> 
             kids = tuple(child[i] for i in path) if is_derived[m] else None
             memo[m] = Genome(off[node], tuple(off[i] for i in path), tuple(sig[i] for i in path), kids)
     taken = {"node_parent", "node_offset", "node_sigma", "node_child", "members"} | norm_names
-    extra = {k: _array(parts, k, tuple(DTYPES) + SEED_DTYPES[1:]).copy() for k in parts if k not in taken}
+    extra = {k: body_array(parts, k, tuple(DTYPES) + SEED_DTYPES[1:]).copy() for k in parts if k not in taken}
     genomes = tuple(memo[m] for m in members.tolist())
     return PopulationFile(genomes, noise, arch, env, state, extra, mean, std, meta)
 
@@ -548,7 +357,7 @@ def _node_children(parts, par: list, off: list, noise: NoiseIdentity, arch: Arch
     """Each node's child index and whether it is derived, checked against its offset (dga.md, kind 2)."""
     if "node_child" not in parts:
         return [], [False] * len(par)
-    child = _array(parts, "node_child", ("<u4",), 1).tolist()
+    child = body_array(parts, "node_child", ("<u4",), 1).tolist()
     if len(child) != len(par):
         raise DgaBodyError(f"node_child has {len(child)} entries for {len(par)} nodes")
     modulus = derived.modulus(noise.length, arch.n_params)
