@@ -36,14 +36,19 @@ over (d) nothing exceeds 1 / (1/a + 1/b) on CPUs, min(a, b) with a GPU). The loa
 before and after, and each part's CPU steal (/proc/stat: time the hypervisor
 gave other guests): on a shared machine they distort every wall-clock figure.
 
-    python benchmarks/throughput.py [--workers 2] [--seconds 20] [--population 40] [--generations 3]
+    python benchmarks/throughput.py [--workers 2] [--seconds 20] [--repeats 3] [--population 40] [--generations 3]
 
 On a GPU machine, ``--device cuda --workers 16``: (b) is then one process
 forwarding all workers' slots on the GPU, (c) a run with ``--device cuda``
 (each worker's two lanes take turns on the GPU), and the summary adds (c) / (a),
 the share of the emulator-only rate reached (target >= 0.85).
 
-The default run takes about 10 minutes on 2 cores (most of it (c)); it uses
+(a), (b) and (d) are measured in --repeats rounds (3), taken in turns, and
+each is its best round: on a shared VM a neighbour's busy minute then costs
+one round, not one part's figure (every round is printed). (c) runs once,
+after them.
+
+The default run takes about 15 minutes on 2 cores (~7 of them (c)); it uses
 the paper's 1 GB noise table from the cache (built on first use, ~1 min).
 """
 
@@ -276,6 +281,7 @@ def main() -> None:
     parser.add_argument("--game", default="Frostbite")
     parser.add_argument("--workers", type=int, default=default_workers, help="processes (cores) [one per core]")
     parser.add_argument("--seconds", type=float, default=20.0, help="duration of each limit measurement")
+    parser.add_argument("--repeats", type=int, default=3, help="rounds of (a), (b), (d); each limit is its best round")
     parser.add_argument("--population", type=int, default=40)
     parser.add_argument("--truncation", type=int, default=8)
     parser.add_argument("--candidates", type=int, default=2, help="elite candidates re-evaluated each generation")
@@ -294,26 +300,54 @@ def main() -> None:
     print(f"machine: {_machine()}; {w} worker processes; load average before {os.getloadavg()[0]:.2f}")
     print(f"net: atari-large ({atari_large(n_outputs=n_outputs).n_params:,} parameters), {args.game}, {SLOTS} slots per worker")
     a = b = c = d = None
+    rows = play_rows(atari_large(n_outputs=n_outputs), args.device, SLOTS)
+    runs: dict[str, list[float]] = {k: [] for k in ("snapshot", "vector", "fwd", "wide", "shared", "naive")}
+    steal = {}
+    for _ in range(args.repeats):  # the limits in turns, so a noisy minute hits one round, not one part
+        if "a" not in skip:
+            t0 = _cpu_times()
+            for kind, rate in emulator_limit(args.game, w, args.seconds).items():
+                runs[kind].append(rate)
+            steal.setdefault("a", []).append(_steal_since(t0))
+        if "b" not in skip:
+            t0 = _cpu_times()
+            runs["fwd"].append(forward_limit(n_outputs, w, args.seconds, rows, 1, args.device))
+            if rows != SLOTS:
+                runs["wide"].append(forward_limit(n_outputs, w, args.seconds, SLOTS, 1, args.device))
+            runs["shared"].append(forward_limit(n_outputs, w, args.seconds, rows, 8, args.device))
+            steal.setdefault("b", []).append(_steal_since(t0))
+        if "d" not in skip:
+            t0 = _cpu_times()
+            runs["naive"].append(naive(args.game, w, args.seconds))
+            steal.setdefault("d", []).append(_steal_since(t0))
+
+    def best(key: str) -> float:
+        return max(runs[key])
+
+    def each(key: str) -> str:
+        return "/".join(f"{v:,.0f}" for v in runs[key])
+
     if "a" not in skip:
-        t0 = _cpu_times()
-        lim = emulator_limit(args.game, w, args.seconds)
-        a = max(lim.values())
-        print(f"(a) emulator limit, random actions with refills: SnapshotSlots x {w} processes {lim['snapshot']:,.0f}"
-              f" game frames/s; ale-py vector env ({w} threads) {lim['vector']:,.0f}; a = {a:,.0f} ({_steal_since(t0)})")
+        a = max(best("snapshot"), best("vector"))
+        print(f"(a) emulator limit, random actions with refills: SnapshotSlots x {w} processes {best('snapshot'):,.0f}"
+              f" game frames/s; ale-py vector env ({w} threads) {best('vector'):,.0f}; a = {a:,.0f}"
+              f" (rounds {each('snapshot')} and {each('vector')}; {', '.join(steal['a'])})")
     if "b" not in skip:
-        t0 = _cpu_times()
-        rows = play_rows(atari_large(n_outputs=n_outputs), args.device, SLOTS)
-        fwd = forward_limit(n_outputs, w, args.seconds, rows, 1, args.device)
+        fwd = best("fwd")
         b = fwd * FRAMES_PER_STEP
-        wide = forward_limit(n_outputs, w, args.seconds, SLOTS, 1, args.device) if rows != SLOTS else fwd
-        shared = forward_limit(n_outputs, w, args.seconds, rows, 8, args.device)
+        wide = best("wide") if runs["wide"] else fwd
+        shared = best("shared")
         where = f"{w} processes x 1 thread" if args.device == "cpu" else args.device
         print(f"(b) forward limit, {where}, {rows} individuals in play per worker (deepga's `play_rows`) x M=1:"
               f" {fwd:,.0f} forwards/s = {b:,.0f} game frames/s; {SLOTS} individuals per worker {wide:,.0f}/s"
               f" ({fwd / wide:.2f}x slower); with M=8 episodes per individual {shared:,.0f} observations/s"
-              f" ({shared / fwd:.2f}x) ({_steal_since(t0)})")
+              f" ({shared / fwd:.2f}x) (rounds {each('fwd')}; {', '.join(steal['b'])})")
     if a and b:
         print(f"    combined limit 1 / (1/a + 1/b) = {1 / (1 / a + 1 / b):,.0f} game frames/s")
+    if "d" not in skip:
+        d = best("naive")
+        print(f"(d) naive baseline, gymnasium env + one torch module forward per step, {w} processes: {d:,.0f} game frames/s"
+              f" (rounds {each('naive')}; {', '.join(steal['d'])})")
     if "c" not in skip:
         t0 = _cpu_times()
         r = end_to_end(args)
@@ -322,11 +356,6 @@ def main() -> None:
               f" {args.elite_episodes} episodes, group {args.group}: {c:,.0f} game frames/s over generations 2..{len(r['frames'])}"
               f" ({r['overall']:,.0f} including start-up); generations {r['frames']} frames in {r['gen_s']} s;"
               f" worker private memory peak {r['worker_mb']:,.0f} MB ({_steal_since(t0)})")
-    if "d" not in skip:
-        t0 = _cpu_times()
-        d = naive(args.game, w, args.seconds)
-        print(f"(d) naive baseline, gymnasium env + one torch module forward per step, {w} processes: {d:,.0f} game frames/s"
-              f" ({_steal_since(t0)})")
     print(f"load average after {os.getloadavg()[0]:.2f}")
     print("summary (targets of issue 4 in brackets):")
     if c:
