@@ -37,8 +37,8 @@ PRESETS = {
     ),
     # The Image Hard Maze at a 2-core scale: the same 84x84x4 images and 400-step episodes, GA-NS with the
     # 27,754-parameter conv-tiny net, N = 100 + 1, T = 10, sigma = 0.05, k = 25 (the sensor preset's search);
-    # 400 generations of 100 x 400 steps, 20-25 minutes per run with GA-NS and the GA side by side on 2 cores
-    # (--slots 128). Seeds 0-2 (README): GA-NS got offspring into the top corridor, the GA none; no run
+    # 400 generations of 100 x 400 steps, 20-32 minutes per run with GA-NS and the GA side by side on 2 cores
+    # (--slots 128). Seeds 0-3 (README): GA-NS got offspring into the top corridor, the GA none; no run
     # reached the goal, every elite ended in Trap 2 (39.0).
     "image-hard-maze-small": TrainConfig(
         env="ImageHardMaze", algo="ns", arch="conv-tiny", population=100, truncation=10, sigma=0.05,
