@@ -294,6 +294,8 @@ def main() -> None:
     parser.add_argument("--noise-length", type=int, default=None, help="a prefix of the paper's table (smoke tests)")
     parser.add_argument("--skip", default="", help="comma list of parts not to run: a,b,c,d")
     args = parser.parse_args()
+    if args.repeats < 1:
+        parser.error(f"--repeats must be at least 1, got {args.repeats}")
     skip = set(filter(None, args.skip.split(",")))
     w = args.workers
     n_outputs = env_info(resolve_env(args.game)).n_outputs
@@ -342,8 +344,9 @@ def main() -> None:
               f" {fwd:,.0f} forwards/s = {b:,.0f} game frames/s; {SLOTS} individuals per worker {wide:,.0f}/s"
               f" ({fwd / wide:.2f}x slower); with M=8 episodes per individual {shared:,.0f} observations/s"
               f" ({shared / fwd:.2f}x) (rounds {each('fwd')}; {', '.join(steal['b'])})")
-    if a and b:
-        print(f"    combined limit 1 / (1/a + 1/b) = {1 / (1 / a + 1 / b):,.0f} game frames/s")
+    combined = 1 / (1 / a + 1 / b) if a and b else None
+    if combined:
+        print(f"    combined limit 1 / (1/a + 1/b) = {combined:,.0f} game frames/s")
     if "d" not in skip:
         d = best("naive")
         print(f"(d) naive baseline, gymnasium env + one torch module forward per step, {w} processes: {d:,.0f} game frames/s"
@@ -360,15 +363,15 @@ def main() -> None:
     print("summary (targets of issue 4 in brackets):")
     if c:
         print(f"  end to end per core: {c / w:,.0f} game frames/s = {c / w / PAPER_PER_CORE:.2f}x the paper's ~360 [>= 4x]")
-        if a and b:
-            print(f"  efficiency (c) / (1/(1/a + 1/b)): {c * (1 / a + 1 / b):.2f} [>= 0.85]")
+        if combined:
+            print(f"  efficiency (c) / (1/(1/a + 1/b)): {c / combined:.2f} [>= 0.85]")
         if d:
             print(f"  speedup over the naive baseline (c) / (d): {c / d:.1f}x [>= 4x]")
         print(f"  memory per worker beyond the shared noise table: {r['worker_mb'] / 1024:.2f} GB [<= 1.5 GB]")
         if a and args.device != "cpu":
             print(f"  GPU: end to end / emulator-only rate: {c / a:.2f} [>= 0.85]")
-    if a and b:  # what no evaluator here can beat: it emulates every frame and forwards every step
-        limit = 1 / (1 / a + 1 / b) if args.device == "cpu" else min(a, b)  # a GPU forwards while the CPUs emulate
+    if combined:  # what no evaluator here can beat: it emulates every frame and forwards every step
+        limit = combined if args.device == "cpu" else min(a, b)  # a GPU forwards while the CPUs emulate
         print(f"  ceilings here, from (a) and (b): per core {limit / w:,.0f} = {limit / w / PAPER_PER_CORE:.2f}x the paper"
               + (f"; over the naive baseline {limit / d:.1f}x (the emulator alone: {a / d:.1f}x)" if d else ""))
 

@@ -256,8 +256,8 @@ def test_image_observation_layout():
 
 def test_image_slots_stack_each_slots_own_frames():
     # Many slots, some idle and some reset mid-way in a shuffled order: every slot's observation must be the
-    # frames ObsPainter draws at that slot's last 4 positions (zeros before its first frame).
-    from deepga_cli.envs.maze_render import ObsPainter
+    # maze with the robot drawn at that slot's last 4 positions (zeros before its first frame).
+    from deepga_cli.envs.maze_render import ROBOT_VALUE, ObsPainter
 
     painter, n = ObsPainter(), 5
     slots = MazeSlots("image-hard-maze", n)
@@ -271,9 +271,12 @@ def test_image_slots_stack_each_slots_own_frames():
             want[..., 4 - len(last):] = np.stack(last, axis=-1)
             np.testing.assert_array_equal(obs[s], want)
 
-    def frame(s):
+    def frame(s):  # the maze, then slot s's robot disk over it
         x, y = slots.state[s, :2]
-        return painter.frames(np.array([x]), np.array([y]))[0]
+        _, rows, cols = painter.robot_pixels(np.array([x]), np.array([y]))
+        out = painter.static.copy()
+        out[rows, cols] = ROBOT_VALUE
+        return out
 
     first = slots.reset_slots(np.array([3, 0, 1]), np.array([0, 0, 0]))  # slots 2 and 4 idle
     for s in (3, 0, 1):

@@ -92,18 +92,12 @@ def paint_disks(images: np.ndarray, which: np.ndarray, cx: np.ndarray, cy: np.nd
 
 
 class ObsPainter:
-    """Draws observation frames of many robots at once over the static maze picture."""
+    """The static maze picture of the observation frames and the pixels each robot covers over it."""
 
     def __init__(self):
         self.raster = obs_raster()
         self.radius_px = ROBOT_RADIUS * self.raster.scale  # 3.2 px
         self.static = _static_obs(self.raster)
-
-    def frames(self, x: np.ndarray, y: np.ndarray) -> np.ndarray:
-        """uint8 (n, 84, 84): one frame per robot at (x[i], y[i])."""
-        out = np.repeat(self.static[None], len(x), axis=0)
-        out[self.robot_pixels(x, y)] = ROBOT_VALUE
-        return out
 
     def robot_pixels(self, x: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(i, rows, cols) of every pixel the robots at (x[i], y[i]) cover: where frame i gets ROBOT_VALUE."""
