@@ -32,7 +32,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from deepga_cli.envs.maze import GAMES, SPEED, X, Y, MazeSlots
+from deepga_cli.envs.maze import GAMES, REGIONS, SPEED, X, Y, MazeSlots, region
 from deepga_cli.genome import dga
 from deepga_cli.genome.decode import decode
 from deepga_cli.genome.noise import open_for
@@ -47,6 +47,7 @@ class Drive:
     path: np.ndarray  # (K,) distance covered
     blocked: np.ndarray  # (K,) steps at a non-zero speed without moving: a wall was in the way
     saturated: np.ndarray  # (K, 2) share of steps with |a| >= 0.5 for the turn and the drive output
+    reached: np.ndarray  # (K, len(REGIONS)) first step at which it was in region r or beyond, -1: never
 
 
 def play(policy: BatchedPolicy, game: str, weights: np.ndarray) -> Drive:
@@ -57,6 +58,7 @@ def play(policy: BatchedPolicy, game: str, weights: np.ndarray) -> Drive:
     w = torch.from_numpy(np.ascontiguousarray(weights, dtype=np.float32))
     path, blocked, saturated = np.zeros(k), np.zeros(k, np.int64), np.zeros((k, 2))
     steps = np.zeros(k, np.int64)
+    reached = np.full((k, len(REGIONS)), -1, np.int64)
     while slots.active.any():
         live, before = slots.active, slots.state
         actions = policy.act(w, obs_to_input(obs)[:, None])[:, 0].numpy()
@@ -67,12 +69,17 @@ def play(policy: BatchedPolicy, game: str, weights: np.ndarray) -> Drive:
         blocked += live & (moved == 0.0) & (after[:, SPEED] != 0.0)
         saturated += live[:, None] & (np.abs(actions) >= 0.5)
         steps += live
-    return Drive(slots.behaviors(np.arange(k)), path, blocked, saturated / np.maximum(steps, 1)[:, None])
+        first = live[:, None] & (reached < 0) & (region(after[:, X], after[:, Y])[:, None] >= np.arange(len(REGIONS)))
+        rows, stages = np.nonzero(first)
+        reached[rows, stages] = steps[rows]
+    return Drive(slots.behaviors(np.arange(k)), path, blocked, saturated / np.maximum(steps, 1)[:, None], reached)
 
 
 def _describe(d: Drive, i: int) -> str:
+    stages = ", ".join(f"{REGIONS[r]} at step {d.reached[i, r]}" for r in range(2, len(REGIONS)) if d.reached[i, r] >= 0)
     return (f"covers {d.path[i]:.0f} units, blocked by a wall on {d.blocked[i]} of 400 steps, outputs saturated on"
-            f" {d.saturated[i, 0]:.0%} (turn) and {d.saturated[i, 1]:.0%} (drive) of them")
+            f" {d.saturated[i, 0]:.0%} (turn) and {d.saturated[i, 1]:.0%} (drive) of them"
+            + (f"; reaches the {stages}" if stages else ""))
 
 
 def main() -> None:

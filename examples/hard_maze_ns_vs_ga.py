@@ -34,29 +34,9 @@ from pathlib import Path
 
 import numpy as np
 
-GOAL_RADIUS = 10.0
+from deepga_cli.envs.maze import GOAL_RADIUS, REGIONS, region
+
 DEFAULT_GENERATIONS = {"hard-maze": 250}  # other presets stop at their own `generations`
-# How far along the one way to the goal an end position lies (shared/reference/hard_maze.json geometry):
-# 0 west of the centre wall (start, Trap 2), 1 east of it below the middle corridor, 2 in the middle
-# corridor, 3 north of it, 4 the top corridor or the goal's room, 5 the goal.
-REGIONS = ("west (start, Trap 2)", "bottom right", "middle corridor", "north of it", "top corridor", "goal")
-
-
-def _wall_y(x, a, b):
-    """y of the wall segment from a to b at x (clipped to its x-range)."""
-    (x0, y0), (x1, y1) = a, b
-    return y0 + (np.clip(x, x0, x1) - x0) * (y1 - y0) / (x1 - x0)
-
-
-def region(x, y) -> np.ndarray:
-    """Index into REGIONS of each end position (x, y): the walls passed on the way round, not straight-line distance."""
-    x, y = np.asarray(x, np.float64), np.asarray(y, np.float64)
-    east = x > 56.0  # the centre wall x = 56 runs from y = 54 to 157
-    top = np.where(east, y < _wall_y(x, (56, 55), (133, 30)), y < 50.0)
-    north = east & ~top & np.where(x < 87.0, y < 91.0, y < _wall_y(x, (87, 91), (192, 146)))
-    corridor = east & ~top & ~north & (x <= 158.0) & (y < _wall_y(x, (57, 106), (158, 162)))
-    out = np.select([np.hypot(x - 31.0, y - 20.0) < GOAL_RADIUS, top, north, corridor, east], [5, 4, 3, 2, 1], 0)
-    return out.astype(np.int64)
 
 
 def furthest(folder: Path) -> tuple[int, int | None, list[int]]:

@@ -353,3 +353,19 @@ def test_errors_are_one_line():
 
 def test_goal_distance_and_start():
     assert goal_distance(start_state(2)).tolist() == [D0, D0]
+
+
+def test_region_follows_the_one_way_round_not_the_crow_flight():
+    # Trap 2 lies 39 from the goal as the crow flies but on the first stretch of the way; the top corridor,
+    # far from the goal on the right, is the fourth of five stretches.
+    points = {
+        maze.START: 0, (28.0, 59.0): 0,  # the start and Trap 2, west of the centre wall
+        (150.0, 190.0): 1,  # the bottom right
+        (120.0, 130.0): 2,  # between the two long diagonals
+        (100.0, 70.0): 3,  # north of the middle corridor, under the slanted wall
+        (100.0, 20.0): 4, (170.0, 15.0): 4, (20.0, 30.0): 4,  # the top corridor and the goal's room
+        maze.GOAL: 5, (31.0, 25.0): 5,
+    }
+    xs, ys = np.array(list(points)).T
+    assert maze.region(xs, ys).tolist() == list(points.values())
+    assert len(maze.REGIONS) == 6 and maze.REGIONS[5] == "goal"
