@@ -48,6 +48,7 @@ class Drive:
     blocked: np.ndarray  # (K,) steps at a non-zero speed without moving: a wall was in the way
     saturated: np.ndarray  # (K, 2) share of steps with |a| >= 0.5 for the turn and the drive output
     reached: np.ndarray  # (K, len(REGIONS)) first step at which it was in region r or beyond, -1: never
+    steps: np.ndarray  # (K,) steps played
 
 
 def play(policy: BatchedPolicy, game: str, weights: np.ndarray) -> Drive:
@@ -72,12 +73,12 @@ def play(policy: BatchedPolicy, game: str, weights: np.ndarray) -> Drive:
         first = live[:, None] & (reached < 0) & (region(after[:, X], after[:, Y])[:, None] >= np.arange(len(REGIONS)))
         rows, stages = np.nonzero(first)
         reached[rows, stages] = steps[rows]
-    return Drive(slots.behaviors(np.arange(k)), path, blocked, saturated / np.maximum(steps, 1)[:, None], reached)
+    return Drive(slots.behaviors(np.arange(k)), path, blocked, saturated / np.maximum(steps, 1)[:, None], reached, steps)
 
 
 def _describe(d: Drive, i: int) -> str:
     stages = ", ".join(f"{REGIONS[r]} at step {d.reached[i, r]}" for r in range(2, len(REGIONS)) if d.reached[i, r] >= 0)
-    return (f"covers {d.path[i]:.0f} units, blocked by a wall on {d.blocked[i]} of 400 steps, outputs saturated on"
+    return (f"covers {d.path[i]:.0f} units, blocked by a wall on {d.blocked[i]} of {d.steps[i]} steps, outputs saturated on"
             f" {d.saturated[i, 0]:.0%} (turn) and {d.saturated[i, 1]:.0%} (drive) of them"
             + (f"; reaches the {stages}" if stages else ""))
 
@@ -85,8 +86,9 @@ def _describe(d: Drive, i: int) -> str:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("run", type=Path, help="a Hard Maze run folder (its elite.dga is used)")
-    ap.add_argument("--genome", type=Path, default=None, help="another .dga genome of that run's environment")
-    ap.add_argument("--parents", action="store_true",
+    which = ap.add_mutually_exclusive_group()
+    which.add_argument("--genome", type=Path, default=None, help="another .dga genome of that run's environment")
+    which.add_argument("--parents", action="store_true",
                     help="every genome of RUN/checkpoint.dga (the last parents, the elite, the best) instead")
     ap.add_argument("--sigmas", default="0.005,0.01,0.02,0.05")
     ap.add_argument("--mutants", type=int, default=24)
