@@ -34,7 +34,8 @@ from pathlib import Path
 
 import numpy as np
 
-from deepga_cli.envs.maze import GOAL_RADIUS, REGIONS, region
+from deepga_cli.envs.maze import GOAL_RADIUS
+from deepga_cli.envs.maze_route import REGIONS, region
 
 DEFAULT_GENERATIONS = {"hard-maze": 250}  # other presets stop at their own `generations`
 

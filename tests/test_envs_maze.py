@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 from gymnasium.utils.env_checker import check_env
 
-from deepga_cli.envs import maze
+from deepga_cli.envs import maze, maze_route
 from deepga_cli.envs.maze import (
     ANG_VEL, GOAL, GYM_IDS, HEADING, SPEED, START, WALLS, X, Y, HardMazeEnv, ImageHardMazeEnv, MazeSlots,
     env_info, goal_distance, make_slots, move, rangefinders, sensors, start_state, wall_distance,
@@ -367,5 +367,5 @@ def test_region_follows_the_one_way_round_not_the_crow_flight():
         maze.GOAL: 5, (31.0, 25.0): 5,
     }
     xs, ys = np.array(list(points)).T
-    assert maze.region(xs, ys).tolist() == list(points.values())
-    assert len(maze.REGIONS) == 6 and maze.REGIONS[5] == "goal"
+    assert maze_route.region(xs, ys).tolist() == list(points.values())
+    assert len(maze_route.REGIONS) == 6 and maze_route.REGIONS[5] == "goal"
