@@ -32,24 +32,19 @@ import time
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
-import numpy as np
-
 from deepga_cli.envs.maze import GOAL_RADIUS
-from deepga_cli.envs.maze_route import REGIONS, region
+from deepga_cli.envs.maze_route import REGIONS
+from deepga_cli.reporting.maze_progress import NORTH, TOP, exploration
 
 DEFAULT_GENERATIONS = {"hard-maze": 250}  # other presets stop at their own `generations`
 
 
-def furthest(folder: Path) -> tuple[int, int | None, list[int]]:
-    """Highest region any offspring ended in, the first generation it did, and the last generation's counts per region."""
-    best, at, counts = 0, None, [0] * len(REGIONS)
-    for f in sorted((folder / "behaviors").glob("g*.npz")):
-        with np.load(f) as d:
-            r = region(*d["population"].T)
-            if at is None or r.max() > best:
-                best, at = int(r.max()), int(d["generation"])
-            counts = np.bincount(r, minlength=len(REGIONS)).tolist()
-    return best, at, counts
+def explored(folder: Path) -> dict:
+    """Where the run's offspring ended along the way round (`exploration`), as the results file keeps it."""
+    e = exploration(folder)
+    return {"furthest_region": e.furthest, "furthest_at": e.first[e.furthest], "last_regions": list(e.last),
+            "ends_per_region": list(e.ends), "first_per_region": list(e.first), "top_west_x": e.top_west_x,
+            "top_closest": e.top_closest, "top_closest_xy": e.top_closest_xy}
 
 
 RESUME_OPTIONS = ("--workers", "--slots", "--device", "--cache-dir")  # the run's config keeps everything else
@@ -81,12 +76,10 @@ def train(out: Path, preset: str, algo: str, seed: int, generations: int | None,
     t0 = time.perf_counter()
     subprocess.run(cmd, check=True, stdout=subprocess.DEVNULL)
     log = [json.loads(line) for line in (folder / "log.jsonl").read_text().splitlines()]
-    reached, reached_at, counts = furthest(folder)
     best = max(log, key=lambda r: r["best_score"])
     first = next((r["generation"] for r in log if r["elite_score"] > -GOAL_RADIUS), None)
     return {"algo": algo, "seed": seed, "distance": -best["best_score"], "solved_at": first,
-            "best_xy": best.get("elite_behavior"), "furthest_region": reached, "furthest_at": reached_at,
-            "last_regions": counts,
+            "best_xy": best.get("elite_behavior"), **explored(folder),
             "final_elite_xy": log[-1].get("elite_behavior"), "generations": len(log),
             "wall_s": round(time.perf_counter() - t0, 1)}
 
@@ -118,6 +111,9 @@ def main() -> None:
         for f in sorted(args.out.glob("results-*.jsonl")):
             for line in f.read_text().splitlines():
                 r = json.loads(line)
+                folder = args.out / f"{r['algo']}-seed{r['seed']}"
+                if (folder / "behaviors").is_dir():  # recount: results files of older versions lack some figures
+                    r |= explored(folder)
                 latest[r["algo"], r["seed"]] = r
         results = sorted(latest.values(), key=lambda r: (r["algo"], r["seed"]))
     else:
@@ -136,13 +132,22 @@ def main() -> None:
         rs = [r for r in results if r["algo"] == algo]
         solved = [r for r in rs if r["distance"] < GOAL_RADIUS]
         dists = sorted(round(r["distance"], 1) for r in rs)
-        past = [r for r in rs if r.get("furthest_region", 0) >= 3]
+        past = [r for r in rs if r.get("furthest_region", 0) >= NORTH]
         print(f"{algo}: {len(solved)}/{len(rs)} runs reached the goal (distance < {GOAL_RADIUS:g}),"
               f" {len(past)}/{len(rs)} had an offspring end past the middle corridor; best distances {dists}")
         for r in rs:
-            if "last_regions" in r:
-                print(f"  seed {r['seed']}: furthest {REGIONS[r['furthest_region']]!r} (generation"
-                      f" {r['furthest_at']}); last generation's offspring per region {r['last_regions']}")
+            if "last_regions" not in r:
+                continue
+            line = (f"  seed {r['seed']}: furthest {REGIONS[r['furthest_region']]!r} (generation {r['furthest_at']})")
+            if "ends_per_region" in r:
+                first_top = r["first_per_region"][TOP]
+                line += f"; {sum(r['ends_per_region'][NORTH:]):,} end positions past the middle corridor"
+                line += f", {sum(r['ends_per_region'][TOP:]):,} in the top corridor or beyond"
+                if first_top is not None:
+                    x, y = r["top_closest_xy"]
+                    line += (f" (first at generation {first_top}, westernmost x = {r['top_west_x']:.0f},"
+                             f" closest {r['top_closest']:.1f} from the goal at ({x:.0f}, {y:.0f}))")
+            print(line + f"; last generation's offspring per region {r['last_regions']}")
 
 
 if __name__ == "__main__":

@@ -13,7 +13,8 @@ from scipy.stats import ranksums
 
 from deepga_cli.cli.main import DeepgaGroup
 from deepga_cli.cli.report_cmds import COMMANDS
-from deepga_cli.reporting import curves, maze_plot, tables
+from deepga_cli.reporting import curves, maze_plot, maze_progress, tables
+from deepga_cli.errors import RunFolderError
 from deepga_cli.reporting.runs import final_score, load_run, load_runs
 from helpers import assert_one_error_line
 
@@ -230,6 +231,33 @@ def test_plot_maze_renders_a_png(invoke, tmp_path):
     assert "generation 3" in r.output
     img = np.asarray(Image.open(out).convert("RGB"))
     assert len(np.unique(img.reshape(-1, 3), axis=0)) > 20
+
+
+def test_exploration_counts_each_stretch_and_the_closest_end_along_the_way(tmp_path):
+    # Offspring placed by hand in known stretches (tests/test_envs_maze.py pins the same points):
+    # generation 1 at the start and the bottom right, 2 north of the middle corridor (skipping it), 3 in the
+    # top corridor twice, back in Trap 2 and in the middle corridor.
+    gens = {1: [(36, 184), (150, 190)], 2: [(100, 70)], 3: [(170, 15), (100, 20), (28, 59), (120, 130)]}
+    folder = make_run(tmp_path, "maze-ns", env_id="deepga/HardMaze-v0", algo="ns", elite_scores=[-100.0] * 3)
+    (folder / "behaviors").mkdir()
+    for g, points in gens.items():
+        pop = np.array(points, np.float32)
+        n = len(pop)
+        np.savez(folder / "behaviors" / f"g{g:06d}.npz", population=pop, fitness=np.zeros(n), novelty=np.zeros(n),
+                 parents=np.array([0], dtype=np.int64), elite=pop[0], archive=np.zeros((0, 2), np.float32),
+                 generation=np.int64(g))
+    e = maze_progress.exploration(folder)
+    assert e.generations == 3
+    assert e.ends == (2, 1, 1, 1, 2, 0) and e.last == (1, 0, 1, 0, 2, 0)
+    assert e.first == (1, 1, 2, 2, 3, None)  # the middle corridor counts as passed at generation 2
+    assert e.furthest == 4 and e.past_middle == 3
+    assert e.top_west_x == 100.0 and e.top_closest_xy == (100.0, 20.0) and e.top_closest == pytest.approx(69.0)
+
+
+def test_exploration_of_a_run_without_behaviors_is_one_clear_error(tmp_path):
+    folder = make_run(tmp_path, "atari")
+    with pytest.raises(RunFolderError, match="has no behaviors"):
+        maze_progress.exploration(folder)
 
 
 # --- bad input: one line, no traceback ------------------------------------------------

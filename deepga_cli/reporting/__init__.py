@@ -1,4 +1,4 @@
-"""Reports from run folders: learning curves, the paper's tables, the Hard Maze exploration picture.
+"""Reports from run folders: learning curves, the paper's tables, the Hard Maze exploration picture and counts.
 
 A layer beside the engine (`cli -> reporting -> {genome, envs}`): it reads
 what `deepga train` wrote and returns data or matplotlib figures; it never
@@ -7,10 +7,11 @@ trains and never prints.  matplotlib is imported only when a figure is built.
 
 from deepga_cli.reporting.curves import build_lines, curves_figure, save_figure
 from deepga_cli.reporting.maze_plot import maze_figure
+from deepga_cli.reporting.maze_progress import Exploration, exploration
 from deepga_cli.reporting.runs import RunData, final_score, load_run, load_runs
 from deepga_cli.reporting.tables import Report, build_report
 
 __all__ = [
-    "build_lines", "curves_figure", "save_figure", "maze_figure", "RunData", "final_score", "load_run", "load_runs",
-    "Report", "build_report",
+    "build_lines", "curves_figure", "save_figure", "maze_figure", "Exploration", "exploration", "RunData",
+    "final_score", "load_run", "load_runs", "Report", "build_report",
 ]
