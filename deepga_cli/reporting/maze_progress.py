@@ -68,15 +68,14 @@ def exploration(folder) -> Exploration:
                              " write them")
     ends = np.zeros(len(REGIONS), np.int64)
     first: list[int | None] = [None] * len(REGIONS)
-    west = closest = None
-    closest_xy = None
-    counts = ends
+    counts = np.zeros(len(REGIONS), np.int64)  # the latest generation's
+    west = closest = closest_xy = None
     for g in gens:
         pop = load_behaviors(folder, g)["population"].astype(np.float64)
         r = region(pop[:, 0], pop[:, 1])
         counts = np.bincount(r, minlength=len(REGIONS))
         ends += counts
-        for stretch in range(int(r.max()) + 1):
+        for stretch in range(int(r.max(initial=-1)) + 1):  # reaching one stretch passes those before
             if first[stretch] is None:
                 first[stretch] = g
         top = pop[r >= TOP]
