@@ -138,7 +138,7 @@ def main() -> None:
         for r in rs:
             if "last_regions" not in r:
                 continue
-            line = (f"  seed {r['seed']}: furthest {REGIONS[r['furthest_region']]!r} (generation {r['furthest_at']})")
+            line = f"  seed {r['seed']}: furthest {REGIONS[r['furthest_region']]!r} (generation {r['furthest_at']})"
             if "ends_per_region" in r:
                 first_top = r["first_per_region"][TOP]
                 line += f"; {sum(r['ends_per_region'][NORTH:]):,} end positions past the middle corridor"

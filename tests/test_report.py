@@ -13,8 +13,8 @@ from scipy.stats import ranksums
 
 from deepga_cli.cli.main import DeepgaGroup
 from deepga_cli.cli.report_cmds import COMMANDS
-from deepga_cli.reporting import curves, maze_plot, maze_progress, tables
 from deepga_cli.errors import RunFolderError
+from deepga_cli.reporting import curves, maze_plot, maze_progress, tables
 from deepga_cli.reporting.runs import final_score, load_run, load_runs
 from helpers import assert_one_error_line
 
