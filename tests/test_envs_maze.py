@@ -300,6 +300,45 @@ def test_image_slots_stack_each_slots_own_frames():
     assert slots.active.all()
 
 
+def test_image_observations_equal_the_background_outside_the_foreground():
+    # Slots reset at different times, some idle, some restarted in a shuffled order: outside their foreground
+    # rectangles the observations are the bare maze exactly, and the rectangles are tight (each drawn frame's
+    # rectangle is its robot disk's bounding box: the frame differs from the background in its first and last
+    # rows and columns).
+    n = 5
+    slots = MazeSlots("image-hard-maze", n)
+    rng = np.random.default_rng(3)
+    background = slots.background
+    assert background.shape == (84, 84, 4) and not background.flags.writeable
+
+    def check(idx, obs):
+        i, top, left, bottom, right = slots.foreground(idx)
+        assert (np.diff(i) >= 0).all() and (top < bottom).all() and (left < right).all()
+        listed = np.zeros((len(idx), 84, 84), bool)
+        for j, t, lf, b, r in zip(i, top, left, bottom, right):
+            listed[j, t:b, lf:r] = True
+        np.testing.assert_array_equal(obs[~listed], np.broadcast_to(background, obs.shape)[~listed])
+        for j in range(len(idx)):
+            mine = (i == j) & (bottom - top <= 8)  # the robot's disks (the maze's rectangle is larger)
+            assert 1 <= mine.sum() <= 4
+            differs = (obs[j] != background).any(axis=2)
+            for t, lf, b, r in zip(top[mine], left[mine], bottom[mine], right[mine]):
+                box = differs[t:b, lf:r]
+                assert box[0].any() and box[-1].any() and box[:, 0].any() and box[:, -1].any()
+
+    obs = slots.reset_slots(np.array([3, 0]), np.array([0, 0]))
+    check(np.array([3, 0]), obs)
+    for t in range(10):
+        obs, *_ = slots.step(rng.uniform(-1, 1, (n, 2)))
+        live = np.flatnonzero(slots.active)
+        check(live, obs[live])
+        if t in (2, 6):
+            order = np.array([4, 0, 2]) if t == 2 else np.array([1, 3, 0, 2, 4])
+            check(order, slots.reset_slots(order, np.zeros(order.size, np.int64)))
+    with pytest.raises(EnvError, match="no foreground"):
+        MazeSlots("hard-maze", 1).foreground([0])
+
+
 def test_render_and_geometry():
     env = ImageHardMazeEnv(render_mode="rgb_array", render_scale=2)
     env.reset()

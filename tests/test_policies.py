@@ -11,6 +11,7 @@ import torch
 from deepga_cli.errors import ConfigError
 from deepga_cli.genome.arch import Architecture, Layer
 from deepga_cli.policies.registry import ARCHITECTURES, atari_large, build_architecture, conv_tiny, mlp, nature_dqn
+from deepga_cli.policies.sparse import BackgroundPolicy
 from deepga_cli.policies.torch_net import BatchedPolicy, module_from_flat, obs_to_input
 
 PRESET_INPUTS = {"atari-large": (84, 84, 4), "nature-dqn": (84, 84, 4), "mlp": (376,), "mlp-small": (11,), "conv-small": (84, 84, 4),
@@ -320,3 +321,65 @@ def test_uint8_images_give_the_bits_of_obs_to_input(name):
         assert torch.equal(policy(w, torch.from_numpy(frames)), scaled)
         assert torch.equal(policy(w, torch.from_numpy(np.ascontiguousarray(frames.transpose(0, 1, 4, 2, 3)).transpose(0, 1, 3, 4, 2))), scaled)  # planes
         assert not torch.equal(policy(w, torch.from_numpy(255 - frames)), scaled)  # the check can fail
+
+
+# --- the background forward (Image Hard Maze): the dense forward's bits, from the touched windows only ---------
+
+
+def _same_padded_conv() -> Architecture:
+    """Overlapping SAME-padded windows (5x5, stride 3) and a conv after the first: the general case."""
+    layers = (Layer("conv", 4, "relu", kernel=5, stride=3, padding="same"), Layer("conv", 4, "relu", kernel=3, stride=2,
+              padding="valid"), Layer("dense", 2, "linear"))
+    return Architecture("same-test", (84, 84, 4), layers, output="continuous")
+
+
+@pytest.mark.parametrize("arch", [conv_tiny(), build_architecture("conv-small", (84, 84, 4), 2), _same_padded_conv()],
+                         ids=lambda a: a.name)
+def test_background_forward_is_the_dense_forward_bit_for_bit(arch):
+    from deepga_cli.envs.maze import MazeSlots
+
+    n = 6
+    slots = MazeSlots("image-hard-maze", n)
+    dense, sparse = BatchedPolicy(arch), BackgroundPolicy(arch, slots.background)
+    assert sparse.rows_independent()  # else every call below would run dense: nothing tested
+    gen = torch.Generator().manual_seed(4)
+    w = torch.randn(n, arch.n_params, generator=gen) * 0.05
+    base = sparse.base(w)
+    kept = base.clone()
+    rng = np.random.default_rng(5)
+    obs = slots.reset_slots(np.arange(n), np.zeros(n, np.int64))
+    with torch.inference_mode():
+        for t in range(9):
+            if t == 5:  # fresh episodes (zero frames again) beside running ones
+                slots.reset_slots(np.array([4, 1]), np.zeros(2, np.int64))
+                obs = slots._observations()
+            x = torch.from_numpy(obs)
+            fg = slots.foreground(np.arange(n))
+            want = dense.act(w, x.view(n, 1, 84, 84, 4))
+            assert torch.equal(sparse.act(w, x.view(n, 1, 84, 84, 4), foreground=fg, base=base), want)
+            assert torch.equal(sparse.act(w, x.view(n, 1, 84, 84, 4), foreground=fg), want)  # base computed
+            # three individuals with two observations each (episodes sharing a row), and one alone
+            pairs = dense.act(w[:3], x.view(3, 2, 84, 84, 4))
+            assert torch.equal(sparse.act(w[:3], x.view(3, 2, 84, 84, 4), foreground=fg, base=base[:3]), pairs)
+            i, *box = fg
+            one = [b[i == 2] for b in box]
+            got = sparse.act(w[2:3], x[2:3].view(1, 1, 84, 84, 4), foreground=(i[i == 2] * 0, *one), base=base[2:3])
+            assert torch.equal(got, want[2:3])
+            obs, *_ = slots.step(rng.uniform(-0.7, 0.7, (n, 2)))
+    assert torch.equal(base, kept)  # the caller's base is never written
+    # Both paths ran: a call runs dense while one of its observations still holds a zero frame (all the maze's
+    # windows differ then), i.e. in steps 0-2 and, for calls with slot 1 or 4, in steps 5-7.
+    assert sparse.counts == {"touched": 3 * 4 + 3 * 1, "dense": 3 * 4 + 3 * 3}
+
+
+def test_background_policy_errors():
+    arch = conv_tiny()
+    with pytest.raises(ConfigError, match="uint8 of shape"):
+        BackgroundPolicy(arch, np.zeros((84, 84, 3), np.uint8))
+    with pytest.raises(ConfigError, match="first conv"):
+        BackgroundPolicy(mlp(), np.zeros((376,), np.uint8))
+    policy = BackgroundPolicy(arch, np.zeros((84, 84, 4), np.uint8))
+    with pytest.raises(ConfigError, match="base for 2 individuals"):
+        policy.forward(torch.zeros(2, arch.n_params), torch.zeros(2, 1, 84, 84, 4, dtype=torch.uint8),
+                       foreground=(np.array([0, 1]), *(np.array([v, v]) for v in (10, 10, 14, 14))),
+                       base=torch.zeros(2, 3))

@@ -13,6 +13,7 @@ from deepga_cli.envs import env_info, resolve_env
 from deepga_cli.genome.genome import Genome
 from deepga_cli.genome.noise import NoiseSpec, NoiseTable
 from deepga_cli.policies.registry import build_architecture, mlp_small, nature_dqn
+from deepga_cli.policies.sparse import BackgroundPolicy
 from deepga_cli.policies.torch_net import BatchedPolicy
 
 
@@ -90,6 +91,27 @@ def test_grouped_maze_episodes_equal_one_at_a_time_with_behaviours(table):
     assert counts["observations"] > counts["rows"]
     assert all(bc is not None and len(bc) == 2 for _, _, bc in grouped.values())
 
+
+
+def test_image_maze_runner_recomputes_the_robots_windows_and_plays_the_dense_episodes(table):
+    """The Image Hard Maze's runner takes the background forward; whole episodes (returns, frames, final positions)
+    are those of the dense forward, genomes grouped or not."""
+    spec = resolve_env("ImageHardMaze")
+    arch = build_architecture("conv-tiny", env_info(spec).obs_shape, 2)
+    work = [(Genome(7 + i, (11 * i + 1,), (0.05,)), n) for i, n in enumerate((2, 1, 1))]
+    eps = episodes(work)
+    with one_torch_thread():
+        runner = EpisodeRunner(spec, arch, table, 3, max_frames=600, group=2)
+        assert isinstance(runner.policy, BackgroundPolicy)
+        fast = {key: rest for key, *rest in runner.run(eps)}
+        assert runner.policy.counts["touched"] > 5 * runner.policy.counts["dense"]
+        runner.policy = BatchedPolicy(arch)  # the dense forward on the same lanes
+        for lane in runner.lanes:
+            lane.base = None
+        dense = {key: rest for key, *rest in runner.run(eps)}
+        runner.close()
+    assert fast == dense and all(frames == 400 for _, frames, _ in fast.values())
+    assert len({bc for _, _, bc in fast.values()}) == 3  # three genomes, three different final positions
 
 @pytest.mark.parametrize("name, shape, outputs", [("atari-large", (84, 84, 4), 18), ("conv-small", (84, 84, 4), 2),
                                                   ("mlp-small", (11,), 2), ("mlp", (348,), 17)])

@@ -24,6 +24,7 @@ from deepga_cli.genome.arch import Architecture
 from deepga_cli.genome.decode import ParentCache
 from deepga_cli.genome.genome import Genome
 from deepga_cli.genome.noise import NoiseTable
+from deepga_cli.policies.sparse import BackgroundPolicy
 from deepga_cli.policies.torch_net import BatchedPolicy, obs_to_input
 
 
@@ -118,6 +119,7 @@ class _Lane:
         self.ret = np.zeros(n_slots, dtype=np.float64)
         self.frames = np.zeros(n_slots, dtype=np.int64)
         self.grid = None  # (k, m) env slots of the forward in flight
+        self.base = None  # a BackgroundPolicy's per-row background responses (EpisodeRunner sets it up)
         self.out = None  # its outputs: a numpy array (CPU) or a pinned host tensor being filled (GPU)
         self.ready = None  # CUDA event recorded after the outputs' copy to the host
 
@@ -128,11 +130,15 @@ class _Lane:
             self.runner.cache.get(genome, out=self.weights[row])
         if self.runner.device != "cpu":
             self.weights_t[row].copy_(torch.from_numpy(self.weights[row]))
+        if self.base is not None:
+            self.base[row] = self.runner.policy.base(self.weights_t[row : row + 1])[0]
 
     def _move_row(self, src: int, dst: int) -> None:
         self.weights[dst] = self.weights[src]
         if self.runner.device != "cpu":
             self.weights_t[dst].copy_(self.weights_t[src])
+        if self.base is not None:
+            self.base[dst] = self.base[src]
 
     def fill(self, pending: deque, group: int) -> None:
         """Start episodes from `pending` in the free slots."""
@@ -169,7 +175,11 @@ class _Lane:
         with torch.inference_mode():
             if runner.device == "cpu":
                 x = runner.input(torch.from_numpy(obs)).reshape(k, m, *runner.arch.input_shape)
-                self.out = runner.policy.act(self.weights_t[:k], x).numpy()
+                if self.base is None:
+                    self.out = runner.policy.act(self.weights_t[:k], x).numpy()
+                else:  # only the windows the robot touches are recomputed; the same bits
+                    fg = self.slots.foreground(self.grid.reshape(-1))
+                    self.out = runner.policy.act(self.weights_t[:k], x, foreground=fg, base=self.base[:k]).numpy()
             else:  # nothing here waits for the GPU: pinned buffers, asynchronous copies, an event to wait on later
                 x = runner.input(torch.from_numpy(obs).pin_memory().to(runner.device, non_blocking=True))
                 out = runner.policy.act(self.weights_t[:k], x.reshape(k, m, *runner.arch.input_shape))
@@ -235,10 +245,16 @@ class EpisodeRunner:
         self.max_group = max(1, min(group, min(sizes)))  # episodes of one genome per weight row, at most
         self.max_rows = play_rows(arch, device, min(sizes))  # individuals in play per lane, at most
         self.cache = None if table is None else ParentCache(arch, table, capacity=64, threads=1)  # None: weights only
-        self.policy = BatchedPolicy(arch, device)
         self.counts = {"forwards": 0, "rows": 0, "observations": 0}  # forward calls, weight rows read, slots played
         self.lanes = [_Lane(self, env_spec, size, max_frames) for size in sizes]
         self.slots = self.lanes[0].slots  # the one lane's slots on the CPU (recording, tests)
+        background = getattr(self.slots, "background", None)  # slots whose frames are a fixed picture but for a few pixels
+        if background is not None and device == "cpu" and arch.layers[0].kind == "conv":
+            self.policy = BackgroundPolicy(arch, background, device)
+            for lane in self.lanes:
+                lane.base = torch.zeros(lane.n_slots, self.policy.base_size)
+        else:
+            self.policy = BatchedPolicy(arch, device)
         self.bc_dim = int(getattr(self.slots, "bc_dim", 0))  # slots with behaviours define bc_dim and behaviors()
         self.obs_norm = None  # (mean, std) tensors applied to vector observations
         if obs_norm is not None:

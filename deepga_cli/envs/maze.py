@@ -33,7 +33,10 @@ Observations:
   - "ImageHardMaze", uint8 (84, 84, 4): bird's-eye frames drawn by
     `maze_render.ObsPainter` (background 0, goal 128, walls 255, robot 200;
     see that module), channel 3 the newest, channel 0 the oldest; after a
-    reset three zero frames and the first frame, as for Atari.
+    reset three zero frames and the first frame, as for Atari. The stacks
+    are kept by `maze_frames.FrameStacks`; `MazeSlots.background` and
+    `foreground` say where a frame may differ from the bare maze (the
+    runner's forward recomputes only there, `deepga_cli.policies.sparse`).
 
 Rewards, by profile: "final-distance" (default, the paper's fitness): 0 on
 every step but the last, which pays minus the distance from the final
@@ -88,8 +91,6 @@ RANGEFINDER_ANGLES = np.array([-90.0, -45.0, 0.0, 45.0, 90.0, 180.0])  # degrees
 RANGEFINDER_RANGE = 100.0
 N_SENSORS = 1 + RANGEFINDER_ANGLES.size + 4  # bias, rangefinders, radar slices
 OBS_SIZE = 84  # side of an Image Hard Maze frame, as for Atari
-_PIXEL_STACK = np.dtype("<u4")  # one pixel's 4 stacked frames, byte k = frame k (0 oldest), little-endian everywhere
-_BELOW_TOP = _PIXEL_STACK.type(0x00FF_FFFF)  # the 3 older frames of a pixel stack
 
 X, Y, HEADING, SPEED, ANG_VEL = range(5)  # columns of a state array (k, 5), float64
 
@@ -248,23 +249,17 @@ class MazeSlots:
         self._active = np.zeros(self.n_slots, dtype=bool)
         self._closed = False
         if game == "image-hard-maze":
-            from deepga_cli.envs.maze_render import ROBOT_VALUE, ObsPainter  # imports this module
+            from deepga_cli.envs.maze_frames import FrameStacks  # imports this module
 
-            self._painter = ObsPainter()
-            self._static_top = self._painter.static.astype(_PIXEL_STACK) << 24  # the maze as the newest frame
-            self._robot_top = _PIXEL_STACK.type(ROBOT_VALUE) << 24
-            self.obs_shape: tuple[int, ...] = (OBS_SIZE, OBS_SIZE, 4)
+            self._frames = FrameStacks(self.n_slots)
+            self.obs_shape: tuple[int, ...] = self._frames.shape
             self.obs_dtype = np.dtype(np.uint8)
+            self.background = self._frames.background  # what every observation equals but for `foreground`
         else:
-            self._painter = None
+            self._frames = None
+            self.background = None
             self.obs_shape = (N_SENSORS,)
             self.obs_dtype = np.dtype(np.float32)
-        if self._painter is not None:
-            # A pixel's 4 stacked frames are the 4 bytes of one little-endian uint32, oldest lowest: shifting the
-            # stack is one shift and one or per pixel, and the bytes are already the net's NHWC layout
-            # (channel-first planes cost a transposing copy per forward, ~0.3 ms per 16 observations).
-            self._buf = np.zeros((self.n_slots, OBS_SIZE, OBS_SIZE), dtype=_PIXEL_STACK)
-        else:
             self._buf = np.zeros((self.n_slots,) + self.obs_shape, dtype=self.obs_dtype)
 
     @property
@@ -284,26 +279,23 @@ class MazeSlots:
     def _observe(self, idx: np.ndarray, first: bool) -> None:
         """Write the observation of slots `idx` after a reset (`first`) or a step."""
         state = self._state[idx]
-        if self._painter is None:
+        if self._frames is None:
             self._buf[idx] = sensors(state)
-            return
-        # The newest frame is the top byte: the static maze, then the robot over it. In place on the whole
-        # buffer when every slot moves (the usual step), so no temporary frames are made.
-        whole = idx.size == self.n_slots and bool((idx[1:] > idx[:-1]).all())  # every slot, in order
-        buf = self._buf if whole else self._buf[idx]
-        if first:
-            buf[...] = self._static_top
         else:
-            buf >>= 8  # the oldest frame drops out
-            buf |= self._static_top
-        pixels = self._painter.robot_pixels(state[:, X], state[:, Y])
-        buf[pixels] = (buf[pixels] & _BELOW_TOP) | self._robot_top
-        if not whole:
-            self._buf[idx] = buf
+            self._frames.draw(idx, state[:, X], state[:, Y], first)
 
-    def _layout(self, buf: np.ndarray) -> np.ndarray:
-        """Observations as callers see them: image stacks (k, 84, 84) uint32 seen as (k, 84, 84, 4) uint8, a view."""
-        return buf if self._painter is None else buf.view(np.uint8).reshape(buf.shape + (4,))
+    def _observations(self, idx: np.ndarray | None = None) -> np.ndarray:
+        """Fresh observations of slots `idx` (all when None): images (k, 84, 84, 4) uint8, or sensors (k, 11)."""
+        if self._frames is not None:
+            return self._frames.observations(idx)
+        return self._buf.copy() if idx is None else self._buf[idx]
+
+    def foreground(self, slots) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """Image slots only: rectangles (i, top, left, bottom, right) outside which the observation of slots[i]
+        equals `background` (the robot's disk of each frame; the maze, while zero frames remain after a reset)."""
+        if self._frames is None:
+            raise EnvError(f"{self.env_id!r} observes sensors, not images: it has no foreground")
+        return self._frames.foreground(slots)
 
     def reset_slots(self, slots, seeds) -> np.ndarray:
         """Start a new episode in each of `slots`; other slots are untouched.
@@ -323,7 +315,7 @@ class MazeSlots:
         self._dist[slots] = goal_distance(self._state[slots])
         self._active[slots] = True
         self._observe(slots, first=True)
-        return self._layout(self._buf[slots])
+        return self._observations(slots)
 
     def step(self, actions) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """One step in every active slot.
@@ -358,7 +350,7 @@ class MazeSlots:
             done[idx], frames[idx] = end, 1
             self._active[idx[end]] = False
             self._observe(idx, first=False)
-        return self._layout(self._buf.copy()), rewards, done, frames
+        return self._observations(), rewards, done, frames
 
     def behaviors(self, slots) -> np.ndarray:
         """float64 (len(slots), 2): the (x, y) of each slot now; after its episode ended, its final position."""

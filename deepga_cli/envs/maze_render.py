@@ -104,6 +104,17 @@ class ObsPainter:
         cx, cy = self.raster.to_px(x, y)
         return disk_pixels(cx, cy, self.radius_px, *self.static.shape)
 
+    def robot_box(self, x: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """(top, left, bottom, right) int64: half-open pixel rectangles, on the image, holding each robot's disk."""
+        cx, cy = self.raster.to_px(x, y)
+        r = self.radius_px  # a pixel is covered when its centre (p + 0.5) lies within r of the disk's centre
+        h, w = self.static.shape
+        top = np.clip(np.ceil(cy - r - 0.5), 0, h).astype(np.int64)
+        left = np.clip(np.ceil(cx - r - 0.5), 0, w).astype(np.int64)
+        bottom = np.clip(np.floor(cy + r - 0.5) + 1, 0, h).astype(np.int64)
+        right = np.clip(np.floor(cx + r - 0.5) + 1, 0, w).astype(np.int64)
+        return top, left, np.maximum(bottom, top), np.maximum(right, left)
+
 
 def _static_obs(raster: Raster) -> np.ndarray:
     """Background, goal and walls of the observation: uint8 (84, 84)."""

@@ -188,11 +188,12 @@ class BatchedPolicy:
                 ok = _ALONE_OK[key] = bool(torch.equal(self._forward(w[:1], x[:1]), self._forward(w, x)[:1]))
         return ok
 
-    def _forward(self, weights: torch.Tensor, x: torch.Tensor) -> torch.Tensor:
+    def _forward(self, weights: torch.Tensor, x: torch.Tensor, start: int = 0) -> torch.Tensor:
+        """Layers `start` on; x (K, M, ...) is their input (the observations when `start` is 0)."""
         K, M = x.shape[:2]
         x = x.reshape(K * M, *x.shape[2:])
         rows = M  # observations per individual in the dense layers
-        for step in self._steps:
+        for step in self._steps[start:]:
             w = weights[:, step.w_off : step.w_off + step.w_size]
             b = weights[:, step.b_off : step.b_off + step.units].unsqueeze(1)  # (K, 1, out)
             if step.kind == "conv":
@@ -222,7 +223,7 @@ class BatchedPolicy:
         2..limit against M = 1, with the current thread count; cached per
         architecture, device and thread count. Returns 1 when even M = 2 differs.
         """
-        key = (repr(self.arch), str(self.device), torch.get_num_threads())
+        key = (type(self).__name__, repr(self.arch), str(self.device), torch.get_num_threads())
         known = _SHARED_ROWS.get(key)
         if known is not None and (known[1] >= limit or known[0] < known[1]):  # checked that far, or failed earlier
             return min(known[0], limit)
@@ -239,9 +240,11 @@ class BatchedPolicy:
         _SHARED_ROWS[key] = (good, limit)
         return good
 
-    def act(self, weights, obs) -> torch.Tensor:
-        """Actions: int64 (K, M) argmax (ties to the lowest index), or the raw float32 (K, M, n_outputs)."""
-        out = self.forward(weights, obs)
+    def act(self, weights, obs, **options) -> torch.Tensor:
+        """Actions: int64 (K, M) argmax (ties to the lowest index), or the raw float32 (K, M, n_outputs).
+
+        `options` go to `forward` (a `BackgroundPolicy` takes its foreground and base there)."""
+        out = self.forward(weights, obs, **options)
         if self.arch.output == "argmax":
             return torch.argmax(out, dim=-1)  # torch returns the first maximal index
         return out
