@@ -223,7 +223,7 @@ class BatchedPolicy:
         2..limit against M = 1, with the current thread count; cached per
         architecture, device and thread count. Returns 1 when even M = 2 differs.
         """
-        key = (type(self).__name__, repr(self.arch), str(self.device), torch.get_num_threads())
+        key = (repr(self.arch), str(self.device), torch.get_num_threads())
         known = _SHARED_ROWS.get(key)
         if known is not None and (known[1] >= limit or known[0] < known[1]):  # checked that far, or failed earlier
             return min(known[0], limit)
