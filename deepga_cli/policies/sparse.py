@@ -62,6 +62,7 @@ class BackgroundPolicy(BatchedPolicy):
         self._windows = first.out_hw[0] * first.out_hw[1]
         self.base_size = self._windows * first.units
         self.max_rows = max(2, self._windows // 2)  # windows per individual beyond which the dense path is as cheap
+        self._independent_key, self._independent = None, False  # rows_independent's last answer
         self.counts = {"touched": 0, "dense": 0}  # forward calls that recomputed the touched windows / ran dense
 
     def __repr__(self) -> str:
@@ -87,6 +88,8 @@ class BackgroundPolicy(BatchedPolicy):
         """Whether a first-layer GEMM row gets the same bits in a matrix of 2..max_rows rows as in the dense
         path's matrices (one observation's windows, up to MAX_GROUP observations'), with the current threads."""
         key = (repr(self.arch), str(self.device), torch.get_num_threads())
+        if key == self._independent_key:
+            return self._independent
         ok = _INDEPENDENT.get(key)
         if ok is None:
             first = self._steps[0]
@@ -103,6 +106,7 @@ class BackgroundPolicy(BatchedPolicy):
                         pick = torch.randperm(m * self._windows, generator=gen)[:t].sort().values.to(self.device)
                         ok &= torch.equal(torch.baddbmm(b, full_x[:, pick].contiguous(), w), full[:, pick])
             _INDEPENDENT[key] = ok = bool(ok)
+        self._independent_key, self._independent = key, ok
         return ok
 
     @torch.no_grad()
@@ -127,43 +131,43 @@ class BackgroundPolicy(BatchedPolicy):
         if foreground is None or x.dtype != torch.uint8 or K * M == 0 or M > MAX_GROUP:
             self.counts["dense"] += 1
             return super().forward(weights, x)
-        i, top, left, bottom, right = (torch.as_tensor(np.asarray(a), dtype=torch.int64, device=self.device)
-                                       for a in foreground)
+        i, top, left, bottom, right = (np.asarray(a, dtype=np.int64).reshape(-1) for a in foreground)
         if K == 1:  # the GEMMs always see two individuals, as `base` (one alone may take another path)
             x = x.expand(2, *x.shape[1:])
-            i, top, left, bottom, right = torch.cat([i, i + M]), *(t.repeat(2) for t in (top, left, bottom, right))
+            i, top, left, bottom, right = np.concatenate([i, i + M]), *(np.tile(t, 2) for t in (top, left, bottom, right))
             base = None if base is None else torch.as_tensor(base, device=self.device).expand(2, -1)
             return self._forward_touched(weights.expand(2, -1), x, i, (top, left, bottom, right), base)[:1]
         return self._forward_touched(weights, x, i, (top, left, bottom, right), base)
 
-    def _touched(self, n_obs: int, i, box) -> torch.Tensor:
-        """Sorted indices (observation, window row, window column) of the first-layer windows that overlap a box."""
+    def _touched(self, n_obs: int, i: np.ndarray, box) -> np.ndarray:
+        """Sorted indices (observation, window row, window column) of the first-layer windows that overlap a box
+        (numpy: a few hundred boxes, where torch's per-call cost would dominate)."""
         first = self._steps[0]
         k, s, (pad_t, _, pad_l, _), (ho, wo) = first.kernel, first.stride, first.pads, first.out_hw
         top, left, bottom, right = box
         keep = (bottom > top) & (right > left)
         i, top, left, bottom, right = i[keep], top[keep] + pad_t, left[keep] + pad_l, bottom[keep] + pad_t, right[keep] + pad_l
         # window o covers padded pixels [o * s, o * s + k): it meets [a, b) when o * s < b and o * s + k > a
-        first_h, last_h = (top - k + s).div(s, rounding_mode="floor").clamp(min=0), ((bottom - 1) // s).clamp(max=ho - 1)
-        first_w, last_w = (left - k + s).div(s, rounding_mode="floor").clamp(min=0), ((right - 1) // s).clamp(max=wo - 1)
-        touched = torch.zeros(n_obs * ho * wo, dtype=torch.bool, device=self.device)
-        span_h = int((last_h - first_h).max()) + 1 if i.numel() else 0
-        span_w = int((last_w - first_w).max()) + 1 if i.numel() else 0
+        first_h, last_h = np.maximum((top - k + s) // s, 0), np.minimum((bottom - 1) // s, ho - 1)
+        first_w, last_w = np.maximum((left - k + s) // s, 0), np.minimum((right - 1) // s, wo - 1)
+        touched = np.zeros(n_obs * ho * wo, dtype=bool)
+        span_h = int((last_h - first_h).max()) + 1 if i.size else 0
+        span_w = int((last_w - first_w).max()) + 1 if i.size else 0
         for a in range(span_h):
             oh = first_h + a
             for b in range(span_w):
                 ow = first_w + b
                 ok = (oh <= last_h) & (ow <= last_w)
                 touched[((i * ho + oh) * wo + ow)[ok]] = True
-        return torch.nonzero(touched).squeeze(1)
+        return np.flatnonzero(touched)
 
-    def _window_offsets(self, h: int, w: int, ch: int) -> torch.Tensor:
+    def _window_offsets(self, h: int, w: int, ch: int) -> np.ndarray:
         """int64 (k * k * ch,): the flat offsets of a first-layer window's entries from its corner, (kh, kw, C) order."""
         k = self._steps[0].kernel
         key = (h, w, ch)
         if getattr(self, "_offsets_key", None) != key:
-            kh, kw, c = torch.meshgrid(torch.arange(k), torch.arange(k), torch.arange(ch), indexing="ij")
-            self._offsets, self._offsets_key = ((kh * w + kw) * ch + c).reshape(-1).to(self.device), key
+            kh, kw, c = np.meshgrid(np.arange(k), np.arange(k), np.arange(ch), indexing="ij")
+            self._offsets, self._offsets_key = ((kh * w + kw) * ch + c).reshape(-1), key
         return self._offsets
 
     def _forward_touched(self, weights, x, i, box, base) -> torch.Tensor:
@@ -173,13 +177,13 @@ class BackgroundPolicy(BatchedPolicy):
         where = self._touched(K * M, i, box)
         obs_t, win = where // (ho * wo), where % (ho * wo)
         ind = obs_t // M  # individual of each touched window
-        counts = torch.bincount(ind, minlength=K)
+        counts = np.bincount(ind, minlength=K)
         rows = max(2, int(counts.max()))
         if rows > self.max_rows or not self.rows_independent():
             self.counts["dense"] += 1
             return super().forward(weights, x)
         self.counts["touched"] += 1
-        rank = torch.arange(where.numel(), device=self.device) - (torch.cumsum(counts, 0) - counts)[ind]
+        rank = np.arange(where.size) - (np.cumsum(counts) - counts)[ind]
         # im2col of the touched windows only, each individual's in its own matrix (zero rows pad; dropped):
         # a window's bytes, in the weight's (kh, kw, C) order, gathered by their flat offsets in the image
         flat = x.reshape(K * M, *x.shape[2:])
@@ -189,10 +193,11 @@ class BackgroundPolicy(BatchedPolicy):
         n, h, w_px, ch = flat.shape
         words = flat.view(torch.int32) if ch % 4 == 0 else flat  # a pixel's 4 channels move as one int32
         per_px = ch // 4 if ch % 4 == 0 else ch
-        offsets = self._window_offsets(h, w_px, per_px)
         corner = ((obs_t * h + (win // wo) * s) * w_px + (win % wo) * s) * per_px
+        gather = torch.from_numpy(corner[:, None] + self._window_offsets(h, w_px, per_px)).to(self.device)
+        dest = torch.from_numpy(ind * rows + rank).to(self.device)
         patches = torch.zeros(K * rows, k * k * per_px, dtype=words.dtype, device=self.device)
-        patches.index_copy_(0, ind * rows + rank, words.reshape(-1)[corner.unsqueeze(1) + offsets])
+        patches.index_copy_(0, dest, words.reshape(-1)[gather])
         patches = patches.view(torch.uint8).view(K, rows, k * k * ch)
         w = weights[:, first.w_off : first.w_off + first.w_size].view(K, k * k * ch, first.units)
         b = weights[:, first.b_off : first.b_off + first.units].unsqueeze(1)
@@ -202,7 +207,7 @@ class BackgroundPolicy(BatchedPolicy):
             raise ConfigError(f"base for {K} individuals must have shape ({K}, {self.base_size}), got {tuple(base.shape)}")
         y1 = base.view(K, 1, self.base_size).expand(K, M, self.base_size).clone(memory_format=torch.contiguous_format)
         y1 = y1.view(K * M * ho * wo, first.units)  # a copy: the caller's base stays as it was
-        y1[where] = y[ind, rank]
+        y1[torch.from_numpy(where).to(self.device)] = y.view(K * rows, first.units)[dest]
         h1 = _ACTS[first.act](y1).view(K, M, ho, wo, first.units)
         if len(self._steps) == 1:
             return h1.reshape(K, M, self.n_outputs)
