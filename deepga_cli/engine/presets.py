@@ -36,12 +36,12 @@ PRESETS = {
         noise_length=4_000_000,
     ),
     # The Image Hard Maze at a 2-core scale: the same 84x84x4 images and 400-step episodes, GA-NS with the
-    # 27,754-parameter conv-tiny net, N = 100 + 1, T = 10, sigma = 0.05, k = 25 (the sensor preset's search);
-    # 400 generations of 100 x 400 steps, 20-32 minutes per run with GA-NS and the GA side by side on 2 cores
-    # (--slots 128). Seeds 0-3 (README): GA-NS got offspring into the top corridor, the GA none; no run
-    # reached the goal, every elite ended in Trap 2 (39.0).
+    # 27,754-parameter conv-tiny net, N = 250 + 1, T = 25, sigma = 0.05, k = 25; 400 generations of 250 x 400
+    # steps (40M frames), ~27 minutes per run with GA-NS and the GA side by side on 2 cores (--slots 128), the
+    # background forward (policies/sparse.py) making it as fast as N = 100 was before. README: GA-NS reached
+    # the goal (seed 3, generation 285); with N = 100 + 1, T = 10 no seed of 5 did.
     "image-hard-maze-small": TrainConfig(
-        env="ImageHardMaze", algo="ns", arch="conv-tiny", population=100, truncation=10, sigma=0.05,
+        env="ImageHardMaze", algo="ns", arch="conv-tiny", population=250, truncation=25, sigma=0.05,
         elite_candidates=1, elite_episodes=0, frames=10**12, generations=400, max_episode_frames=400,
         noise_length=4_000_000,
     ),

@@ -2,9 +2,10 @@
 
 The Image Hard Maze's frames are the same maze every step with the robot's
 disk drawn over it (`deepga_cli.envs.maze_frames`): of an 84x84x4 observation
-only ~150 of the 28,224 bytes differ from the bare maze, and they fall in a few
-of the first conv layer's windows (2-6 of conv-tiny's 100). The other windows
-hold the background, so their outputs are those of the background image:
+only ~150 of the 28,224 bytes differ from the bare maze, and they fall in a
+few of the first conv layer's windows (1-4 of conv-tiny's 100 on random
+drives). The other windows hold the background, so their outputs are those
+of the background image:
 `BackgroundPolicy.base` computes them once per individual (an episode's 400
 steps reuse them), and `forward` recomputes only the windows the foreground
 touches, with the same im2col and batched GEMM as `BatchedPolicy`. Later
