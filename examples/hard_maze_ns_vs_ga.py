@@ -6,8 +6,9 @@ ended within the goal radius (distance < 10; every generation's elite is its
 highest-reward, i.e. closest, individual, so a run reaches the goal iff its
 best_score > -10) and prints the final distances. For runs that never reach
 the goal it also says how far along the one way round any offspring got
-(`REGIONS`, from `behaviors/`): on the Image Hard Maze at a small scale that,
-not the elite's distance, is where GA-NS and the GA differ.
+(`REGIONS`, from `behaviors/`): on the Image Hard Maze at a 2-core scale
+GA-NS reaches the goal in some runs only (2 of 5 seeds, README), and that is
+where the others still differ from the GA.
 
     python examples/hard_maze_ns_vs_ga.py --runs 10 --generations 250 --out runs/hard-maze
 
