@@ -63,7 +63,14 @@ class BackgroundPolicy(BatchedPolicy):
         self._windows = first.out_hw[0] * first.out_hw[1]
         self.base_size = self._windows * first.units
         self.max_rows = max(2, self._windows // 2)  # windows per individual beyond which the dense path is as cheap
-        self._independent_key, self._independent = None, False  # rows_independent's last answer
+        self._key = (repr(arch), str(self.device))  # rows_independent's cache key, but for the thread count
+        # flat offsets of a window's entries from its corner in the padded input, (kh, kw, C) order, counted in
+        # int32 words when a pixel's channels make whole words (4 uint8 channels: one word)
+        _, _, left, right = first.pads
+        self._per_px = arch.input_shape[2] // 4 if arch.input_shape[2] % 4 == 0 else arch.input_shape[2]
+        padded_w = arch.input_shape[1] + left + right
+        kh, kw, c = np.meshgrid(np.arange(first.kernel), np.arange(first.kernel), np.arange(self._per_px), indexing="ij")
+        self._offsets = ((kh * padded_w + kw) * self._per_px + c).reshape(-1)
         self.counts = {"touched": 0, "dense": 0}  # forward calls that recomputed the touched windows / ran dense
 
     def __repr__(self) -> str:
@@ -88,9 +95,7 @@ class BackgroundPolicy(BatchedPolicy):
     def rows_independent(self) -> bool:
         """Whether a first-layer GEMM row gets the same bits in a matrix of 2..max_rows rows as in the dense
         path's matrices (one observation's windows, up to MAX_GROUP observations'), with the current threads."""
-        key = (repr(self.arch), str(self.device), torch.get_num_threads())
-        if key == self._independent_key:
-            return self._independent
+        key = self._key + (torch.get_num_threads(),)
         ok = _INDEPENDENT.get(key)
         if ok is None:
             first = self._steps[0]
@@ -107,7 +112,6 @@ class BackgroundPolicy(BatchedPolicy):
                         pick = torch.randperm(m * self._windows, generator=gen)[:t].sort().values.to(self.device)
                         ok &= torch.equal(torch.baddbmm(b, full_x[:, pick].contiguous(), w), full[:, pick])
             _INDEPENDENT[key] = ok = bool(ok)
-        self._independent_key, self._independent = key, ok
         return ok
 
     @torch.no_grad()
@@ -162,15 +166,6 @@ class BackgroundPolicy(BatchedPolicy):
                 touched[((i * ho + oh) * wo + ow)[ok]] = True
         return np.flatnonzero(touched)
 
-    def _window_offsets(self, h: int, w: int, ch: int) -> np.ndarray:
-        """int64 (k * k * ch,): the flat offsets of a first-layer window's entries from its corner, (kh, kw, C) order."""
-        k = self._steps[0].kernel
-        key = (h, w, ch)
-        if getattr(self, "_offsets_key", None) != key:
-            kh, kw, c = np.meshgrid(np.arange(k), np.arange(k), np.arange(ch), indexing="ij")
-            self._offsets, self._offsets_key = ((kh * w + kw) * ch + c).reshape(-1), key
-        return self._offsets
-
     def _forward_touched(self, weights, x, i, box, base) -> torch.Tensor:
         K, M = x.shape[:2]
         first = self._steps[0]
@@ -193,9 +188,9 @@ class BackgroundPolicy(BatchedPolicy):
         flat = flat.contiguous()
         n, h, w_px, ch = flat.shape
         words = flat.view(torch.int32) if ch % 4 == 0 else flat  # a pixel's 4 channels move as one int32
-        per_px = ch // 4 if ch % 4 == 0 else ch
+        per_px = self._per_px
         corner = ((obs_t * h + (win // wo) * s) * w_px + (win % wo) * s) * per_px
-        gather = torch.from_numpy(corner[:, None] + self._window_offsets(h, w_px, per_px)).to(self.device)
+        gather = torch.from_numpy(corner[:, None] + self._offsets).to(self.device)
         dest = torch.from_numpy(ind * rows + rank).to(self.device)
         patches = torch.zeros(K * rows, k * k * per_px, dtype=words.dtype, device=self.device)
         patches.index_copy_(0, dest, words.reshape(-1)[gather])
