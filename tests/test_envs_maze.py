@@ -22,7 +22,7 @@ from deepga_cli.envs.maze import (
 from deepga_cli.envs.registry import EnvSpec
 from deepga_cli.errors import ConfigError, EnvError
 
-REFERENCE = Path("/work/shared/reference/hard_maze.json")
+REFERENCE = Path(__file__).parent / "data" / "hard_maze.json"  # the original maze file's numbers (tests/data/README.md)
 D0 = math.hypot(START[0] - GOAL[0], START[1] - GOAL[1])  # sqrt(26921) = 164.076...
 GAMES = ["hard-maze", "image-hard-maze"]
 ENVS = {"hard-maze": HardMazeEnv, "image-hard-maze": ImageHardMazeEnv}
@@ -55,9 +55,7 @@ def test_registration_is_idempotent():
 
 
 def test_geometry_matches_the_reference():
-    if not REFERENCE.exists():
-        pytest.skip("shared/reference/hard_maze.json is not on this machine")
-    ref = json.loads(REFERENCE.read_text())
+    ref = json.loads(REFERENCE.read_text())  # shipped with the tests: a missing file fails, never skips
     geo = maze.geometry()
     np.testing.assert_array_equal(WALLS, np.array(ref["walls"], dtype=np.float64))
     assert geo.start == tuple(ref["start"]) and geo.goal == tuple(ref["goal"])

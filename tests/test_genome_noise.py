@@ -13,7 +13,7 @@ from deepga_cli.genome import noise as noise_mod
 from deepga_cli.genome.noise import NoiseIdentity, NoiseSpec, NoiseTable, generate, open_for
 
 PREFIX = NoiseSpec(length=1 << 23)
-# shared/reference/published_genomes.md, "Noise table": float32 values of RandomState(123).randn.
+# docs/published-genomes.md, "Noise table": float32 values of RandomState(123).randn.
 PUBLISHED_HEAD = ["-1.0856307", "0.99734545", "0.2829785", "-1.5062947", "-0.5786002"]
 PUBLISHED_FAR = {123456789: "-0.11581763", 157822315: "-1.2947712", 249999999: "2.3304408"}
 # SHA-256 of the 2^23 prefix (little-endian float32), also in formats/vectors/vectors.json.

@@ -1,4 +1,4 @@
-"""Published genomes (shared/reference/published_genomes.md): import, decode, network and the paper-2018 profile.
+"""Published genomes (docs/published-genomes.md): import, decode, network and the paper-2018 profile.
 
 Every reference here is computed independently in the test from the stated
 formulas (numpy loops, float64 where the formula is real-valued), never by
@@ -7,8 +7,10 @@ calling the code under test twice.
 
 from __future__ import annotations
 
+import hashlib
 import json
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -26,6 +28,7 @@ from deepga_cli.policies.registry import atari_large, nature_dqn
 from deepga_cli.policies.torch_net import BatchedPolicy, module_from_flat
 
 SMALL, LARGE = 1 << 22, 1 << 23
+SHIPPED = Path(__file__).parents[1] / "examples" / "published"  # the paper's Frostbite agent, with its licence
 
 # --- the image pipeline -------------------------------------------------------------
 
@@ -203,6 +206,18 @@ def test_parse_and_round_trip():
     published.check_range(g, 4_052_658, 250_000_000)
     with pytest.raises(SeedListError, match="initialises with"):
         published.import_genome(g, atari_large(init="normc"), None, "ALE/Frostbite")
+
+
+def test_the_shipped_frostbite_genome_is_the_authors_list():
+    """examples/published/frostbite_2018.json: 266 seeds, every window inside the paper's table, the stated hash."""
+    path = SHIPPED / "frostbite_2018.json"
+    g = published.load_seed_list(path)
+    assert (g.init, len(g)) == (157822315, 265)
+    assert g.offsets[:2] == (94987453, 61990409) and g.offsets[-1] == 103521806
+    assert {s for _, s in g.mutations} == {float(np.float32(0.002))}
+    published.check_range(g, atari_large(n_outputs=18).n_params, 250_000_000)
+    assert hashlib.sha256(path.read_bytes()).hexdigest() in (SHIPPED / "README.md").read_text()
+    assert "Copyright (c) 2018 Uber Technologies, Inc." in (SHIPPED / "LICENSE").read_text()
 
 
 @pytest.fixture

@@ -1,7 +1,7 @@
 """`deepga import`: turn a genome the paper's authors published (a JSON seed list) into a `.dga`.
 
 Such et al. 2018 released evolved genomes as ``[i0, [offset, power], ...]``
-(``shared/reference/published_genomes.md``). The file written records the
+(``docs/published-genomes.md``). The file written records the
 paper's noise table, the 4M-parameter "large" Atari net for the game's
 minimal action set and the "paper-2018" preprocessing profile, so that
 `deepga info`, `decode` and `eval` treat it like any genome deepga evolved.

@@ -1,6 +1,6 @@
 """Evaluators: play a strategy's tasks inline or in worker processes; same interface, same results.
 
-Only seeds cross process boundaries (DESIGN.md invariant 3): each generation
+Only seeds cross process boundaries (docs/design.md, invariant 3): each generation
 the parents are broadcast as seed lists, then every episode travels as a
 reference to its parent plus one (offset, sigma) pair and a reset seed; each
 worker rebuilds weights from the shared memory-mapped noise table.  Workers

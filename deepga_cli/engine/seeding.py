@@ -1,4 +1,4 @@
-"""Named random streams: everything random in a run derives from its seed (DESIGN.md invariant 2).
+"""Named random streams: everything random in a run derives from its seed (docs/design.md, invariant 2).
 
 A stream is keyed by (run seed, purpose, generation, index...) through
 `numpy.random.SeedSequence`'s spawn key, never by a worker's position or a

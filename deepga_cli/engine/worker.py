@@ -6,7 +6,7 @@ straight into its slot's row of the weight matrix; every step runs one batched
 forward of all slots, each with its own weights; a slot whose episode ends is
 refilled at once with the next episode, so no slot waits for the longest one.
 An episode's outcome depends only on (genome, reset seed): never on the slot,
-the worker or what else runs (DESIGN.md invariant 2).
+the worker or what else runs (docs/design.md, invariant 2).
 """
 
 from __future__ import annotations

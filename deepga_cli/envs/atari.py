@@ -42,7 +42,7 @@ tests compare against and behind `play_episode`. The paper's code played 1 to
 30 no-ops and then FIRE for two agent steps; ale-py offers 0 to 29 and a
 one-frame FIRE, and this profile takes the no-ops without the FIRE.
 
-Frames (DESIGN.md invariant 6). An episode's game frames are every emulator
+Frames (docs/design.md, invariant 6). An episode's game frames are every emulator
 frame it consumed: its reset no-ops plus every frame of every step, frame
 skip included (the start-up frames ALE emulates inside `reset_game` are not
 counted; ALE's own counter leaves them out too). `step` reports per slot the frames since the

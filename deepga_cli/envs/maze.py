@@ -3,7 +3,7 @@
 A wheeled robot (radius 8) starts bottom left facing right and must reach the
 goal top left within 400 steps; reward-driven search is lured into Trap 2,
 the dead end closest to the goal as the crow flies. The geometry and the
-dynamics are those of shared/reference/hard_maze.json (copied below; a test
+dynamics are those of tests/data/hard_maze.json (copied below; a test
 checks the copy). Coordinates are maze units, x to the right, y DOWNWARD (as
 in the original file); a heading of 0 degrees faces +x, 90 faces +y (down on
 the picture), so a positive turn is clockwise on the picture.
@@ -69,7 +69,7 @@ PROFILES = ("final-distance", "per-step")
 DEFAULT_PROFILE = "final-distance"
 DEFAULT_MAX_FRAMES = 400  # one episode: 400 steps of one frame each
 
-# --- geometry: shared/reference/hard_maze.json ---
+# --- geometry: tests/data/hard_maze.json ---
 WALLS = np.array([
     [[41, 5], [3, 8]], [[3, 8], [4, 49]], [[4, 49], [57, 53]], [[4, 49], [7, 202]],
     [[7, 202], [195, 198]], [[195, 198], [186, 8]], [[186, 8], [39, 5]], [[56, 54], [56, 157]],

@@ -2,7 +2,7 @@
 
 Straight-line distance misleads in this maze: Trap 2 lies 39 units from the
 goal but on the first stretch of the way. `region` counts the walls passed
-instead, from the geometry of shared/reference/hard_maze.json:
+instead, from the geometry of tests/data/hard_maze.json:
 0 west of the centre wall (the start, Trap 2), 1 east of it below the middle
 corridor, 2 in the middle corridor, 3 north of it, 4 the top corridor or the
 goal's room, 5 the goal.

@@ -2,7 +2,7 @@
 
 Such et al. 2018 (Sec. 4.1) used DQN-style preprocessing; the exact pipeline
 of their released code is written down in
-``shared/reference/published_genomes.md`` ("How those agents were played"),
+``docs/published-genomes.md`` ("How those agents were played"),
 and this module reproduces it on ``ale_py.ALEInterface`` directly, one
 interface per slot, so that a published seed list plays as it did for them:
 
@@ -25,7 +25,7 @@ interface per slot, so that a published seed list plays as it did for them:
   - an episode ends at game over (a lost life does not end it) or when the
     frames since the end of the reset reach the cap.
 
-Frames (DESIGN.md invariant 6): `step` reports per slot the emulator frames
+Frames (docs/design.md, invariant 6): `step` reports per slot the emulator frames
 since the previous report; an episode's first step also carries its reset's
 frames (NOOPs and FIRE steps), so summing over its steps gives its total.
 The only randomness is the NOOP count, so an episode depends only on its

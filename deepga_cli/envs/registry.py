@@ -136,7 +136,7 @@ def _mujoco_aliases() -> Mapping[str, str]:
 
 
 # Profiles played by a module other than their family's: (family, profile) -> module.
-# "paper-2018" is the authors' own pipeline (shared/reference/published_genomes.md).
+# "paper-2018" is the authors' own pipeline (docs/published-genomes.md).
 PROFILE_MODULES: Mapping[tuple[str, str], str] = MappingProxyType({
     ("atari", "paper-2018"): "deepga_cli.envs.paper2018",
 })

@@ -3,7 +3,7 @@
 A genome file carries its architecture as data (this description), so that a
 decoder needs no model zoo: the layers give every tensor's name, shape and
 init rule, and `policies` builds the forward pass from the same description.
-Layout (``shared/reference/published_genomes.md``): tensors in layer order,
+Layout (``docs/published-genomes.md``): tensors in layer order,
 weight then bias, each flattened row-major; conv weights HWIO
 ``(kh, kw, C_in, C_out)``, dense weights ``(in, out)``; images are NHWC and
 flatten in (H, W, C) order.

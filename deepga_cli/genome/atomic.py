@@ -1,7 +1,7 @@
 """Atomic file writes: temporary file in the same folder, fsync, rename, fsync folder.
 
 A reader sees the old bytes or the new ones, never a mix; a failed write
-(full disk, no permission) leaves the old file untouched (DESIGN.md invariant 4).
+(full disk, no permission) leaves the old file untouched (docs/design.md, invariant 4).
 """
 
 from __future__ import annotations

@@ -3,7 +3,7 @@
 ``theta = init(table[i0 : i0+N])``, then for each mutation in order
 ``theta = theta + float32(sigma * table[i : i+N])``, all in float32 with the
 product rounded before the add (no fused multiply-add), so numpy, torch CPU
-and CUDA give the same bytes (DESIGN.md invariant 1).
+and CUDA give the same bytes (docs/design.md, invariant 1).
 
 `decode` gives exactly the bytes of `decode_naive` (the formula as a plain
 loop) but walks the vector in cache-sized blocks, applying every mutation to

@@ -2,7 +2,7 @@
 
 Their released genomes are JSON lists, ``[i0, [offset, power], ...]``: the
 init offset, then one ``[offset, mutation_power]`` pair per generation, oldest
-first (``shared/reference/published_genomes.md``, "Genome as released").
+first (``docs/published-genomes.md``, "Genome as released").
 Offsets index the paper's noise table (``RandomState(123).randn(250M)``,
 float32) directly; the init is "scaled" (std 1.0 hidden, 0.1 output, biases 0)
 and every parameter is mutated, which is exactly `deepga_cli.genome.decode`.

@@ -19,7 +19,7 @@ assumed (`rows_independent`: random weights and windows, every row count this
 path uses against the dense path's matrices), once per architecture, device
 and thread count; where it fails, or a call touches too many windows to gain,
 `forward` runs the dense path itself. So a run, its `eval` and an exported net
-agree exactly whichever path played them (DESIGN.md invariants 1-2).
+agree exactly whichever path played them (docs/design.md, invariants 1-2).
 """
 
 from __future__ import annotations

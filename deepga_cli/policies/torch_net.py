@@ -171,7 +171,7 @@ class BatchedPolicy:
         if K == 1 and not self._alone_ok(x.shape[1]):
             # One matrix alone may take another GEMM path in torch (threaded over its reduction): other
             # bits than the same row inside a batch. Two rows keep every individual's outputs the same
-            # whatever else is in play, so an episode never depends on its neighbours (DESIGN.md inv. 2).
+            # whatever else is in play, so an episode never depends on its neighbours (docs/design.md, invariant 2).
             return self.forward(weights.expand(2, -1), x.expand(2, *x.shape[1:]))[:1]
         return self._forward(weights, x)
 
@@ -217,7 +217,7 @@ class BatchedPolicy:
         Playing several episodes of one individual in one forward reads its
         weights once for all of them (the dense layers' weight stream is the
         wall of a CPU forward), but only if each observation gets the same
-        bits as it would alone (DESIGN.md invariant 2). Which GEMM kernel
+        bits as it would alone (docs/design.md, invariant 2). Which GEMM kernel
         torch picks depends on the shapes, the threads and the device, so this
         is checked, not assumed: random weights and inputs, every M in
         2..limit against M = 1, with the current thread count; cached per
