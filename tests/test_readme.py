@@ -13,6 +13,7 @@ the ones `.ci/run` runs.
 from __future__ import annotations
 
 import contextlib
+import os
 import re
 import shlex
 import warnings
@@ -160,3 +161,26 @@ def test_the_run_blocks_run_as_written(tmp_path, noise_cache, monkeypatch):
                 ran += 1
     assert ran >= 10
     assert (tmp_path / "runs" / "tour" / "best.dga").is_file() and (tmp_path / "tour-maze.png").is_file()
+
+
+OUTSIDE = re.compile("|".join([r"/work/", r"\.\./shared/", r"shared/reference/", r"\bDESIGN" + r"\.md"]))
+TEXT_SUFFIXES = {".py", ".md", ".sh", ".toml", ".txt", ".json", ".cfg", ".yml", ".yaml", ""}
+
+
+def test_nothing_refers_to_a_file_outside_the_repository():
+    """Comments, docs and tests cite docs/ and tests/data/, never a design note or reference kept elsewhere."""
+    skip = {".git", "__pycache__", "runs", ".pytest_cache", "build", "dist"}
+    found = []
+    for folder, dirs, files in os.walk(ROOT):
+        dirs[:] = [d for d in dirs if d not in skip and not d.endswith(".egg-info")]  # build output
+        for name in files:
+            path = Path(folder) / name
+            if name in skip or path == Path(__file__) or path.suffix not in TEXT_SUFFIXES or path.stat().st_size > 1_000_000:
+                continue  # this file's own patterns; binaries and large data
+            try:
+                text = path.read_text(encoding="utf-8")
+            except UnicodeDecodeError:
+                continue
+            found += [f"{path.relative_to(ROOT)}:{n}: {line.strip()}"
+                      for n, line in enumerate(text.splitlines(), 1) if OUTSIDE.search(line)]
+    assert not found, "\n".join(found)
