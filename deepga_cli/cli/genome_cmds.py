@@ -7,6 +7,7 @@ import time
 from pathlib import Path
 
 import click
+from rich.markup import escape
 
 from deepga_cli.cli.common import build_progress, console, noise_options, open_table, print_json
 from deepga_cli.genome import compact, dga, export
@@ -72,11 +73,16 @@ def genome_summary(path: Path, data: bytes, obj) -> dict:
     else:
         out.update(
             n_members=len(obj.genomes),
-            n_mutations_max=max((len(g) for g in obj.genomes), default=0),
+            n_mutations_max=max(_lengths(obj.genomes), default=0),
             state_keys=sorted(obj.state),
             compression_ratio=weights_bytes * len(obj.genomes) / len(data),
         )
     return out
+
+
+def _lengths(genomes) -> list[int]:
+    """Each member's mutation count; a population read from a file knows them without building its genomes."""
+    return genomes.lengths() if hasattr(genomes, "lengths") else [len(g) for g in genomes]
 
 
 @click.command("info")
@@ -90,11 +96,11 @@ def info_cmd(genome, as_json):
         print_json(s)
         return
     con = console()
-    con.print(f"[bold]{s['file']}[/]  .dga v{s['format_version']} {s['kind']}, {s['file_bytes']:,} bytes")
-    con.print(f"  network     {s['arch_name']}: {s['n_params']:,} parameters, input {tuple(s['arch']['input'])}, "
+    con.print(f"[bold]{_text(s['file'])}[/]  .dga v{s['format_version']} {s['kind']}, {s['file_bytes']:,} bytes")
+    con.print(f"  network     {_text(s['arch_name'])}: {s['n_params']:,} parameters, input {tuple(s['arch']['input'])}, "
               f"{s['arch']['output']} output, init {s['arch']['init']}")
     con.print(f"  noise table randn(seed={s['noise']['seed']}, n={s['noise']['length']:,}) sha256:{s['noise']['sha256'][:16]}")
-    con.print(f"  env         {s['env']['id']} (profile {s['env']['profile']})")
+    con.print(f"  env         {_text(s['env']['id'])} (profile {_text(s['env']['profile'])})")
     if s["kind"] == "genome":
         runs = ", ".join(f"{c} x {v:g}" for c, v in s["sigmas"]) or "none"
         con.print(f"  genome      init {s['init_offset']:,}, {s['n_mutations']} mutations (sigma {runs})")
@@ -107,8 +113,14 @@ def info_cmd(genome, as_json):
     if s["obs_norm"]:
         con.print("  obs norm    per-dimension mean and std stored")
     for k, v in sorted(s["meta"].items()):
-        con.print(f"  {k:<11} {v}")
+        con.print(f"  {_text(k):<11} {_text(v)}")
     con.print(f"  compression {s['compression_ratio']:,.0f}x against float32 weights")
+
+
+def _text(value) -> str:
+    """A string from a file, safe to print: rich markup escaped, control characters shown as escapes."""
+    text = "".join(c if c.isprintable() else repr(c)[1:-1] for c in str(value))
+    return escape(text)
 
 
 @click.command("compress")

@@ -21,6 +21,11 @@ PADDINGS = ("same", "valid")
 ACTIVATIONS = ("relu", "tanh", "linear")
 INIT_RULES = ("scaled", "normc")
 OUTPUTS = ("argmax", "continuous")
+LAYER_KEYS = {  # the keys a layer of each kind carries in a header: all required, no others
+    "dense": {"kind", "units", "act"},
+    "conv": {"kind", "units", "act", "kernel", "stride", "padding"},
+}
+ARCH_KEYS = {"name", "input", "layers", "output", "init", "std_hidden", "std_out"}
 
 
 @dataclass(frozen=True)
@@ -125,17 +130,23 @@ class Architecture:
             if not isinstance(d, dict) or not isinstance(d["layers"], list):
                 raise TypeError("the description and its 'layers' must be an object and a list")
             layers = []
-            for ld in d["layers"]:
-                extra = set(ld) - {"kind", "units", "act", "kernel", "stride", "padding"}
-                if extra:
-                    raise DgaArchitectureError(f"architecture layer has unknown keys {_short(sorted(extra))}")
+            for i, ld in enumerate(d["layers"]):
+                # Every key of its kind, no other (formats/dga.md: no defaults, a new key is a new version).
+                keys = LAYER_KEYS.get(ld.get("kind")) if isinstance(ld, dict) else None
+                if keys is not None and set(ld) != keys:
+                    what = (f"has unknown keys {_short(sorted(set(ld) - keys))}" if set(ld) - keys
+                            else f"lacks keys {sorted(keys - set(ld))}")
+                    raise DgaArchitectureError(f"architecture layer {i} ({ld['kind']}) {what}; a {ld['kind']} layer"
+                                               f" has exactly {sorted(keys)} (rule: no defaults)")
                 for key in ("units", "kernel", "stride"):
                     if key in ld and not _is_int(ld[key]):
                         raise TypeError(f"layer {key} must be an integer, got {_short(ld[key])}")
                 layers.append(Layer(**ld))
-            extra = set(d) - {"name", "input", "layers", "output", "init", "std_hidden", "std_out"}
+            extra = set(d) - ARCH_KEYS
             if extra:
                 raise DgaArchitectureError(f"architecture has unknown keys {_short(sorted(extra))}")
+            if ARCH_KEYS - set(d):
+                raise DgaArchitectureError(f"architecture lacks keys {sorted(ARCH_KEYS - set(d))}")
             if not isinstance(d["input"], list) or not all(_is_int(x) for x in d["input"]):
                 raise TypeError(f"input must be a list of integers, got {_short(d['input'])}")
             for key in ("std_hidden", "std_out"):

@@ -18,6 +18,8 @@ import hashlib
 import operator
 import struct
 
+import numpy as np
+
 DOMAIN = b"deepga-derived-v1"  # also the `derived.chain` value of a .dga header
 NOT_DERIVED = 0xFFFFFFFF  # reserved: a population node without a child index (also "no parent" there)
 _ROOT = struct.Struct("<QQ")
@@ -67,12 +69,20 @@ def lineage(init: int, children, modulus: int) -> bytes:
 
 
 def offsets(init: int, children, modulus: int) -> tuple[int, ...]:
-    """The table offsets o_1..o_M of the genome with these child indices, oldest first."""
-    identity, out = root(init, modulus), []
-    for j in children:
-        identity = step(identity, j)
-        out.append(offset(identity, modulus))
-    return tuple(out)
+    """The table offsets o_1..o_M of the genome with these child indices, oldest first.
+
+    One SHA-256 per mutation is the whole cost (~0.5 us): the indices are packed once and the
+    reduction mod `modulus` is one numpy operation over all the digests.
+    """
+    packed = np.asarray(children, dtype="<u4").tobytes() if len(children) else b""  # checked indices
+    identity, digests, sha = root(init, modulus), [], hashlib.sha256
+    for i in range(0, len(packed), 4):
+        identity = sha(identity + packed[i : i + 4]).digest()
+        digests.append(identity)
+    if not digests:
+        return ()
+    first8 = np.frombuffer(b"".join(digests), dtype="<u8").reshape(-1, 4)[:, 0]
+    return tuple((first8 % np.uint64(modulus)).tolist())
 
 
 def forest(parents, offsets, children, modulus: int) -> list[bool]:

@@ -13,6 +13,7 @@ are in `dga_schema`); nothing here executes code from a file.
 from __future__ import annotations
 
 import hashlib
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -69,6 +70,7 @@ from deepga_cli.genome.dga_schema import (
     split_body,
 )
 from deepga_cli.genome.genome import Genome, sigma_runs
+from deepga_cli.genome.members import Members
 from deepga_cli.genome.noise import NoiseIdentity
 
 @dataclass(frozen=True)
@@ -88,7 +90,7 @@ class GenomeFile:
 class PopulationFile:
     """Many genomes sharing one table, architecture and environment, plus resume state."""
 
-    genomes: tuple[Genome, ...]
+    genomes: Sequence[Genome]  # a tuple, or `Members` (built on demand) when read from a file
     noise: NoiseIdentity
     arch: Architecture
     env: dict
@@ -335,21 +337,11 @@ def _population(parts, norm_names, noise, arch, env, state, mean, std, meta) -> 
     if (sigma[roots] != 0).any():
         i = int(np.argmax(roots & (sigma != 0)))
         raise DgaBodyError(f"root node {i} has sigma {float(sigma[i])}; a root's node_sigma MUST be 0")
-    par, off, sig = parent.tolist(), offset.tolist(), sigma.tolist()
-    child, is_derived = _node_children(parts, par, off, noise, arch)
-    memo: dict[int, Genome] = {}
-    for m in members.tolist():
-        if m not in memo:
-            path, node = [], m
-            while par[node] != NO_PARENT:
-                path.append(node)
-                node = par[node]
-            path.reverse()
-            kids = tuple(child[i] for i in path) if is_derived[m] else None
-            memo[m] = Genome(off[node], tuple(off[i] for i in path), tuple(sig[i] for i in path), kids)
     taken = {"node_parent", "node_offset", "node_sigma", "node_child", "members"} | norm_names
     extra = {k: body_array(parts, k, tuple(DTYPES) + SEED_DTYPES[1:]).copy() for k in parts if k not in taken}
-    genomes = tuple(memo[m] for m in members.tolist())
+    par, off, sig = parent.tolist(), offset.tolist(), sigma.tolist()
+    child, is_derived = _node_children(parts, par, off, noise, arch)
+    genomes = Members(par, off, sig, child, is_derived, members.tolist())
     return PopulationFile(genomes, noise, arch, env, state, extra, mean, std, meta)
 
 

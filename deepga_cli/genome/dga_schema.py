@@ -68,25 +68,94 @@ def dtype_ok(dtype) -> bool:
     return kind == "bits" and k.isascii() and k.isdigit() and str(int(k)) == k and 1 <= int(k) <= 32
 
 
+def shape_ok(shape: list) -> bool:
+    """At most MAX_NDIM entries whose non-zero product is at most MAX_ELEMENTS (checked without big products)."""
+    if len(shape) > MAX_NDIM:
+        return False
+    count = 1
+    for x in shape:
+        count *= max(x, 1) if x <= MAX_ELEMENTS else MAX_ELEMENTS + 1
+        if count > MAX_ELEMENTS:
+            return False
+    return True
+
+
 def short(x, limit: int = 120) -> str:
     """`repr(x)` cut to `limit` characters, for quoting a bad header value in one line."""
     r = repr(x)
     return r if len(r) <= limit else r[: limit - 3] + "..."
 
 
+MAX_NDIM = 64  # dimensions of a declared array (numpy's own limit)
+MAX_DEPTH = 64  # levels of nested objects and arrays, the header object being level 1
+MAX_ELEMENTS = 1 << 53  # product of a shape's non-zero entries: exact in every JSON reader (I-JSON)
+
+
+class _JsonRuleError(ValueError):
+    """A JSON text that parses but breaks a rule of formats/dga.md (Header, JSON)."""
+
+
 def _no_constant(name):
-    raise ValueError(f"{name} is not allowed")
+    raise _JsonRuleError(f"{name} is not allowed")
 
 
-def parse_header(raw: bytes, kind: int) -> dict:
+def _finite_float(text: str) -> float:
+    value = float(text)
+    if not math.isfinite(value):
+        raise _JsonRuleError(f"number {short(text, 40)} overflows a float64")
+    return value
+
+
+def _unique_keys(pairs: list) -> dict:
+    out = dict(pairs)
+    if len(out) != len(pairs):
+        seen = set()
+        dup = next(k for k, _ in pairs if k in seen or seen.add(k))
+        raise _JsonRuleError(f"key {short(dup, 40)} appears twice in one object")
+    return out
+
+
+def _check_tree(value) -> None:
+    """Nesting depth and Unicode strings of a parsed header (iterative: no recursion on deep input)."""
+    stack = [(value, 1)]
+    while stack:
+        node, depth = stack.pop()
+        if isinstance(node, str):
+            if not node.isascii():
+                try:
+                    node.encode("utf-8")
+                except UnicodeEncodeError as e:  # a lone surrogate escape ("\ud800") parses but is no text
+                    raise _JsonRuleError(f"a string holds the lone surrogate \\u{ord(node[e.start]):04x}"
+                                         " (strings MUST be Unicode text)") from None
+        elif isinstance(node, (dict, list)):
+            if depth > MAX_DEPTH:
+                raise _JsonRuleError(f"values nest more than {MAX_DEPTH} levels deep")
+            for k, v in node.items() if isinstance(node, dict) else enumerate(node):
+                if isinstance(k, str):
+                    stack.append((k, depth))
+                stack.append((v, depth + 1))
+
+
+def parse_json(raw: bytes):
+    """`raw` as strict JSON (formats/dga.md, "JSON"); DgaHeaderError naming the broken rule."""
     try:
-        header = json.loads(raw.decode("utf-8"), parse_constant=_no_constant)
+        text = raw.decode("utf-8")
+        value = json.loads(text, parse_constant=_no_constant, parse_float=_finite_float,
+                           object_pairs_hook=_unique_keys)
+        _check_tree(value)
     except UnicodeDecodeError as e:
         raise DgaHeaderError(f"header is not UTF-8 ({e.reason} at byte {e.start})") from None
     except RecursionError:
         raise DgaHeaderError("header JSON is nested too deeply to be a .dga header") from None
+    except _JsonRuleError as e:
+        raise DgaHeaderError(f"header breaks a JSON rule of formats/dga.md: {e}") from None
     except ValueError as e:
-        raise DgaHeaderError(f"header is not valid JSON ({e})") from None
+        raise DgaHeaderError(f"header is not valid JSON ({short(str(e), 200)})") from None
+    return value
+
+
+def parse_header(raw: bytes, kind: int) -> dict:
+    header = parse_json(raw)
     if not isinstance(header, dict):
         raise DgaHeaderError(f"header must be a JSON object, got {type(header).__name__}")
     unknown = set(header) - TOP_KEYS[kind]
@@ -118,6 +187,9 @@ def array_declarations(header: dict) -> list[tuple[str, str, tuple[int, ...], in
         )
         if not ok:
             raise DgaHeaderError(f"array declaration {short(a)} is malformed (see formats/dga.md, Body)")
+        if not shape_ok(a["shape"]):
+            raise DgaHeaderError(f"array {short(a['name'])} has shape {short(a['shape'])}: a shape has at most"
+                                 f" {MAX_NDIM} entries whose non-zero product is at most 2^53")
         if a["name"] in names:
             raise DgaHeaderError(f"array {short(a['name'])} is declared twice (rule: names MUST be unique)")
         names.add(a["name"])

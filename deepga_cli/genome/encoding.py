@@ -89,29 +89,78 @@ def rice_encode(values, k: int) -> bytes:
 
 
 def rice_decode(data: bytes, k: int, count: int) -> list[int]:
-    """Inverse of `rice_encode`; raises DgaBodyError unless `data` holds exactly `count` codes."""
+    """Inverse of `rice_encode`; raises DgaBodyError unless `data` holds exactly `count` codes.
+
+    Linear in the stream: a code ends at the first zero bit at or after its start and the next one
+    starts `k` bits later, so "the zero that ends the next code" is a table over the zero bits, and
+    the zeros that end the `count` codes are its orbit from the first zero, found by pointer doubling
+    (log2(count) numpy gathers) instead of a Python step per code.
+    """
     n_bits = len(data) * 8
     if count * (k + 1) > n_bits:
         raise DgaBodyError(f"children array of {len(data):,} bytes cannot hold {count:,} Rice codes with K = {k}")
     bits = np.unpackbits(np.frombuffer(data, dtype=np.uint8), bitorder="little")
-    zeros = np.flatnonzero(bits == 0)
-    weights = np.uint64(1) << np.arange(k, dtype=np.uint64)
-    out, pos = [], 0
-    for i in range(count):
-        z = np.searchsorted(zeros, pos)
-        if z == len(zeros) or int(zeros[z]) + 1 + k > n_bits:
-            raise DgaBodyError(f"children array ends inside the Rice code of mutation {i + 1} of {count:,}")
-        end = int(zeros[z])
-        value = ((end - pos) << k) | int(bits[end + 1 : end + 1 + k] @ weights)
-        if value >= RICE_LIMIT:
+    if count == 0:
+        pos = 0
+    else:
+        is_zero = bits == 0
+        index = np.int32 if n_bits < 2**31 - 64 else np.int64  # half the memory traffic of the gathers
+        zeros = np.flatnonzero(is_zero).astype(index)
+        n_zeros = len(zeros)
+        before = np.zeros(n_bits + 1, dtype=index)  # zero bits before bit b
+        np.cumsum(is_zero, dtype=index, out=before[1:])
+        step = np.append(before[np.minimum(zeros + (1 + k), n_bits)], index(n_zeros))  # n_zeros: no zero left
+        ends = np.zeros(1, dtype=index)  # index (among the zeros) of the zero ending code 1, 2, ...
+        while len(ends) < count:
+            ends = np.concatenate((ends, step[ends]))
+            if len(ends) < count:
+                step = step[step]
+        ends = ends[:count]
+        complete = int(np.searchsorted(ends, n_zeros))  # codes found before the stream ran out of zeros
+        end_bits = zeros[ends[:complete]]
+        if complete and int(end_bits[-1]) + 1 + k > n_bits:
+            complete -= 1  # the stream ends inside the last code's remainder
+            end_bits = end_bits[:complete]
+        end_bits = end_bits.astype(np.int64)
+        starts = np.concatenate(([0], end_bits[:-1] + 1 + k))[:complete]
+        quotients = (end_bits - starts).astype(np.uint64)
+        first_big = _first_big(bits, end_bits, k, quotients)
+        if first_big is not None:
+            i, value = first_big
             raise DgaBodyError(f"child index {value:,} of mutation {i + 1} is not below {RICE_LIMIT:,}")
-        out.append(value)
-        pos = end + 1 + k
+        if complete < count:
+            raise DgaBodyError(f"children array ends inside the Rice code of mutation {complete + 1} of {count:,}")
+        values = (quotients << np.uint64(k)) | _low_bits(bits, end_bits, k)
+        pos = int(end_bits[-1]) + 1 + k
     if n_bits - pos >= 8:
         raise DgaBodyError(f"children array has {(n_bits - pos) // 8:,} bytes more than its {count:,} Rice codes need")
     if bits[pos:].any():
         raise DgaBodyError("children array has non-zero padding bits (rule: padding MUST be 0)")
-    return out
+    return values.tolist() if count else []
+
+
+def _low_bits(bits: np.ndarray, end_bits: np.ndarray, k: int) -> np.ndarray:
+    """The `k` remainder bits after each code's terminating zero, LSB first."""
+    low = np.zeros(len(end_bits), dtype=np.uint64)
+    for b in range(k):
+        low |= bits[end_bits + 1 + b].astype(np.uint64) << np.uint64(b)
+    return low
+
+
+def _first_big(bits, end_bits, k, quotients) -> tuple[int, int] | None:
+    """(mutation index, value) of the first code whose index is 2^32 - 1 or more, else None."""
+    big = quotients >= np.uint64(RICE_LIMIT >> k)  # below that, (q << k) | low < RICE_LIMIT
+    if not big.any():
+        return None
+    cand = np.flatnonzero(big)
+    q = quotients[cand]
+    huge = q > np.uint64(RICE_LIMIT)  # q << k could wrap around 2^64: such a value is far too big anyway
+    values = (np.where(huge, 0, q) << np.uint64(k)) | _low_bits(bits, end_bits[cand], k)
+    over = np.flatnonzero(huge | (values >= np.uint64(RICE_LIMIT)))
+    if not len(over):
+        return None
+    i = int(cand[over[0]])
+    return i, (int(q[over[0]]) << k) | int(values[over[0]] & np.uint64((1 << k) - 1))
 
 
 # --- the preset deflate dictionary of headers (formats/dga.md, "Header dictionary") ---

@@ -95,11 +95,17 @@ def load_seed_list(path) -> Genome:
         obj = json.loads(path.read_text(encoding="utf-8"), parse_constant=lambda name: _no_constant(path, name))
     except UnicodeDecodeError as e:
         raise SeedListError(f"{path}: is not UTF-8 text ({e.reason} at byte {e.start}); pass the JSON seed list") from None
+    except RecursionError:
+        raise SeedListError(f"{path}: is nested too deeply to be a seed list; a published genome is a flat JSON list"
+                            f" like {EXAMPLE}") from None
     except json.JSONDecodeError as e:
         raise SeedListError(
             f"{path}: is not valid JSON ({e.msg} at line {e.lineno} column {e.colno});"
             f" a published genome is a JSON list like {EXAMPLE}"
         ) from None
+    except ValueError as e:  # e.g. an integer of more digits than Python parses
+        raise SeedListError(f"{path}: is not a valid seed list ({_short(str(e), 120)}); a published genome is a"
+                            f" JSON list like {EXAMPLE}") from None
     return parse_seed_list(obj, str(path))
 
 
