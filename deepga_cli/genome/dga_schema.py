@@ -301,8 +301,15 @@ def obs_norm_arrays(header, parts, arch: Architecture):
     if "obs_norm" not in header:
         return None, None
     norm = header["obs_norm"]
+    if len(arch.input_shape) != 1:
+        raise DgaBodyError(f"obs_norm is given for the image input {list(arch.input_shape)}; observation"
+                           " normalisation is for vector inputs only (rule: formats/dga.md, Body)")
     mean = body_array(parts, norm["mean"], ("<f8",), 1).copy()
     std = body_array(parts, norm["std"], ("<f8",), 1).copy()
-    if mean.shape != std.shape or (len(arch.input_shape) == 1 and mean.shape != arch.input_shape):
-        raise DgaBodyError(f"obs_norm arrays have shape {mean.shape}/{std.shape}, input is {arch.input_shape}")
+    if mean.shape != arch.input_shape or std.shape != arch.input_shape:
+        raise DgaBodyError(f"obs_norm arrays have shapes {list(mean.shape)} and {list(std.shape)}; the input"
+                           f" {list(arch.input_shape)} needs that shape for each")
+    if not (std > 0).all():
+        i = int(np.argmax(~(std > 0)))
+        raise DgaBodyError(f"obs_norm std[{i}] is {float(std[i])!r}; every std MUST be > 0")
     return mean, std

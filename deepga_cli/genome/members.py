@@ -45,6 +45,11 @@ class Members(Sequence):
             return tuple(self._genome(self._members[j]) for j in range(*i.indices(len(self))))
         return self._genome(self._members[i])
 
+    @property
+    def n_nodes(self) -> int:
+        """Nodes of the forest, used by a member or not."""
+        return len(self._parent)
+
     def length(self, i: int) -> int:
         """Mutations of member `i`, without building it."""
         return self._depth[self._members[i]]

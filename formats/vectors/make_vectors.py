@@ -30,7 +30,11 @@ except ImportError:  # run from a checkout without the package installed
 
 import numpy as np  # noqa: E402
 
+sys.path.insert(0, str(HERE))  # crafted.py beside this file, also when a test loads this one by path
+import crafted  # noqa: E402
+
 from deepga_cli.genome import compact, derived, dga  # noqa: E402
+from deepga_cli.genome.arch import Architecture, Layer  # noqa: E402
 from deepga_cli.genome.decode import decode  # noqa: E402
 from deepga_cli.genome.export import params_sha256  # noqa: E402
 from deepga_cli.genome.genome import Genome  # noqa: E402
@@ -39,6 +43,7 @@ from deepga_cli.policies.registry import atari_large, mlp  # noqa: E402
 
 TABLE = NoiseSpec(length=1 << 23)  # prefix of the paper's table; seeds are bits:23
 VECTORS_JSON = HERE / "vectors.json"
+BAD = "bad"  # the folder of the bad files, one per MUST-reject rule (crafted.bad)
 
 # Small nets where size does not matter; the paper's Atari net where it does.
 MLP = mlp((8,), 4, output="argmax", hidden=(16,))  # 212 parameters: fc/w fc/b out/w out/b
@@ -46,6 +51,14 @@ MLP_NORMC = mlp((8,), 2, output="continuous", init="normc", hidden=(16, 16))  # 
 ATARI = atari_large(n_outputs=18)  # 4,052,658 parameters; offsets must be <= 2^23 - N = 4,335,950
 MLP_MODULUS = derived.modulus(TABLE.length, MLP.n_params)  # 8,388,397: derived offsets of MLP lie below it
 ATARI_MODULUS = derived.modulus(TABLE.length, ATARI.n_params)  # 4,335,951
+
+# input 9x9x2 -> conv 3x3 stride 2 valid (4x4x3) -> conv 4x4 stride 3 same (2x2x2; pads 1 before, 2 after) -> dense 4
+CONV_NORMC = Architecture(
+    "tiny-conv", (9, 9, 2),
+    (Layer("conv", 3, "relu", 3, 2, "valid"), Layer("conv", 2, "tanh", 4, 3, "same"), Layer("dense", 4, "linear")),
+    output="argmax", init="normc", std_hidden=1.0, std_out=0.1,
+)
+IMAGE_DENSE = Architecture("tiny-image-mlp", (3, 4, 2), (Layer("dense", 5, "relu"), Layer("dense", 3, "linear")))
 
 LUNAR = {"id": "LunarLander-v3", "profile": "deepga-v1"}
 FROSTBITE = {"id": "ALE/Frostbite-v5", "profile": "deepga-v1"}
@@ -126,6 +139,24 @@ def files(noise: NoiseIdentity) -> dict[str, tuple[object, dict]]:
                                meta=META),
             {},
         ),
+        # --- the gaps of dga.md v1 that no file exercised (issue 21, point 14) ---
+        "genome-conv-valid-normc.dga": (
+            # `valid` and `same` convs, normc over conv windows, 28-bit seeds on a 23-bit table
+            dga.GenomeFile(Genome(3_000_003, (5, 8_388_000), (0.01, 0.002)), noise, CONV_NORMC,
+                           {"id": "Tiny-v0", "profile": "deepga-v1"}, meta=META),
+            {"seed_dtype": "bits:28"},
+        ),
+        "genome-image-dense-bits32.dga": (
+            # an image input with no conv layer (flattened in (H, W, C) order), 32-bit seeds
+            dga.GenomeFile(Genome(7, (8_388_465, 1), (0.5, 0.001)), noise, IMAGE_DENSE,  # 2^23 - N: the last window
+                           {"id": "Tiny-v0", "profile": "deepga-v1"}, meta=META),
+            {"seed_dtype": "bits:32"},
+        ),
+        "genome-mlp-derived-u4.dga": (
+            dga.GenomeFile(_derived(8_000_000, (0, 1, 2, 3), (0.01,) * 4, MLP_MODULUS), noise, MLP, LUNAR, meta=META),
+            {"seed_dtype": "<u4"},
+        ),
+        "population-empty.dga": (dga.PopulationFile((), noise, MLP, LUNAR, state={"generation": 0}, meta=META), {}),
         "population-mlp.dga": (
             dga.PopulationFile(
                 population, noise, MLP, LUNAR,
@@ -139,8 +170,8 @@ def files(noise: NoiseIdentity) -> dict[str, tuple[object, dict]]:
 
 
 def build_bytes(noise: NoiseIdentity) -> dict[str, bytes]:
-    """The exact bytes of every golden file, written by the current writer."""
-    out = {}
+    """The exact bytes of every good golden file: written by the current writer, or crafted (crafted.good)."""
+    out = dict(crafted.good(noise))
     for name, (obj, kw) in files(noise).items():
         if kw.get("compress"):
             out[name] = compact.compress(obj, strip_meta=kw.get("strip_meta", False))
@@ -160,7 +191,7 @@ def summary(data: bytes, table: NoiseTable) -> dict:
                    params_sha256=params_sha256(decode(obj.genome, obj.arch, table)))
     else:
         out.update(kind="population", n_members=len(obj.genomes),
-                   n_nodes=len(dga.population_nodes(obj.genomes)[0]),
+                   n_nodes=obj.genomes.n_nodes,
                    member_params_sha256=[params_sha256(decode(g, obj.arch, table)) for g in obj.genomes])
     return out
 
@@ -171,7 +202,11 @@ def vectors(table: NoiseTable) -> tuple[dict[str, bytes], dict]:
     doc = {
         "noise": table.identity.to_json(),
         "files": {name: summary(data, table) for name, data in blobs.items()},
+        "bad": {},
     }
+    for name, error, rule, data in crafted.bad(table.identity):
+        blobs[f"{BAD}/{name}"] = data
+        doc["bad"][name] = {"error": error, "rule": rule, "sha256": hashlib.sha256(data).hexdigest()}
     return blobs, doc
 
 
@@ -190,11 +225,15 @@ def main(argv=None) -> int:
         for n in bad:
             print(f"differs: {n}", file=sys.stderr)
         return 1 if bad else 0
+    (HERE / BAD).mkdir(exist_ok=True)
+    for stale in set((HERE / BAD).glob("*.dga")) - {HERE / n for n in blobs}:
+        stale.unlink()
     for name, data in blobs.items():
         (HERE / name).write_bytes(data)
     VECTORS_JSON.write_text(text)
     for name, s in doc["files"].items():
         print(f"{name}: {s['bytes']} bytes, sha256 {s['sha256'][:16]}...")
+    print(f"{len(doc['bad'])} bad files in {BAD}/")
     return 0
 
 
