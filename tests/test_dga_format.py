@@ -613,3 +613,165 @@ def test_decode_time_errors(noise, table, tmp_path):
     other = NoiseTable.open(NoiseSpec(length=1000), cache_dir=tmp_path)
     with pytest.raises(errors.NoiseTableMismatchError, match="use the table the genome names"):
         open_for(back.noise, noise_file=other.path)
+
+
+# --- bad golden files and the conformance runner (formats/dga.md, "Conformance") ------------------
+
+
+BAD = GOLDEN["bad"]
+DECODE_TIME = {"NoiseTableMismatchError"}  # and DgaSeedRangeError for a `decode-*` file
+
+
+def test_bad_files_are_the_crafted_bytes(noise):
+    crafted = make_vectors.crafted.bad(noise)
+    assert sorted(n for n, _, _, _ in crafted) == sorted(BAD) == sorted(p.name for p in (VECTORS / "bad").glob("*.dga"))
+    for name, error, _, data in crafted:
+        assert (VECTORS / "bad" / name).read_bytes() == data, name
+        assert BAD[name]["error"] == error and BAD[name]["sha256"] == hashlib.sha256(data).hexdigest()
+
+
+@pytest.mark.parametrize("name", sorted(BAD))
+def test_bad_file_raises_the_error_the_spec_names(name, table):
+    expected = getattr(errors, BAD[name]["error"])
+    data = (VECTORS / "bad" / name).read_bytes()
+    if name.startswith("decode-"):  # read-time valid; decoding against the 2^23 table fails
+        gf = dga.loads(data)
+        with pytest.raises(errors.DeepgaError) as e:
+            table.require(gf.noise)
+            decode(gf.genome, gf.arch, table)
+    else:
+        with pytest.raises(errors.DgaError) as e:
+            dga.loads(data)
+    assert type(e.value) is expected, (name, type(e.value).__name__, str(e.value))
+    assert "\n" not in str(e.value)
+
+
+def test_every_reader_error_class_has_a_bad_file():
+    named = {rec["error"] for rec in BAD.values()}
+    dga_errors = {c.__name__ for c in vars(errors).values() if isinstance(c, type) and issubclass(c, errors.DgaError)}
+    assert dga_errors - {"DgaError"} <= named
+    assert sum(name.startswith("order-") for name in BAD) >= 10
+
+
+def test_deepga_passes_the_conformance_runner(table):
+    """check.py runs deepga's decoder command over every good and bad vector: all pass."""
+    import os
+    import subprocess
+    import sys
+
+    env = dict(os.environ, PYTHONPATH=str(ROOT), DEEPGA_CACHE_DIR=str(table.path.parents[1]))
+    cmd = [sys.executable, str(VECTORS / "check.py"), sys.executable, "-m", "deepga_cli.genome.conformance"]
+    proc = subprocess.run(cmd, capture_output=True, text=True, env=env, timeout=600)
+    assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-2000:]
+    n = len(GOLDEN["files"]) + len(BAD)
+    assert f"{n} of {n} vectors pass" in proc.stdout
+
+
+def test_conformance_runner_reports_a_wrong_decoder(tmp_path):
+    """A decoder that reads everything as valid fails every bad vector (and the runner exits 1)."""
+    import subprocess
+    import sys
+
+    fake = tmp_path / "fake.py"
+    fake.write_text("import sys, json\nfor _ in sys.argv[1:]: print(json.dumps({'params_sha256': []}))\n")
+    proc = subprocess.run([sys.executable, str(VECTORS / "check.py"), sys.executable, str(fake)],
+                          capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 1
+    assert proc.stdout.count("FAIL") == len(BAD) + sum(1 for r in GOLDEN["files"].values()
+                                                       if r.get("member_params_sha256", [None]) != [])
+
+
+def test_conformance_decoder_output(table, capsys, monkeypatch):
+    from deepga_cli.genome import conformance
+
+    monkeypatch.setenv("DEEPGA_CACHE_DIR", str(table.path.parents[1]))
+
+    assert conformance.main([str(VECTORS / "genome-mlp-5mut.dga"), str(VECTORS / "bad" / "trailing-bytes.dga")]) == 0
+    lines = capsys.readouterr().out.splitlines()
+    assert json.loads(lines[0]) == {"params_sha256": [GOLDEN["files"]["genome-mlp-5mut.dga"]["params_sha256"]]}
+    assert json.loads(lines[1]) == {"error": "DgaTrailingBytesError"}
+
+
+# --- the JSON, shape and layer rules of issue 20 (formats/dga.md, "JSON" and "Body") ---------------
+
+
+def test_golden_headers_are_the_strict_json_the_spec_asks_for():
+    """Every good golden file is canonical: no duplicate keys, ASCII, shallow (so no v1 file changed meaning)."""
+    for name in GOLDEN["files"]:
+        obj = dga.loads(golden_bytes(name))
+        assert obj.arch.to_json()["layers"] == parts_d1(golden_bytes(name))[0]["arch"]["layers"], name
+
+
+def test_sigma_decimal_goes_through_float64(noise):
+    g = dga.loads(golden_bytes("genome-mlp-sigma-via-float64.dga")).genome
+    assert g.sigmas[0] == 1.0  # directly to float32 it would be 1 + 2^-23
+
+
+def test_loose_population_reads(noise):
+    pop = dga.loads(golden_bytes("population-mlp-loose.dga"))
+    assert pop.genomes.n_nodes == 3 and [len(g) for g in pop.genomes] == [1, 0]
+    assert all(g.children is None for g in pop.genomes)  # node_child present, no member derived
+
+
+def test_long_chain_population_is_read_without_expanding_members(noise):
+    """20,000 nodes in one chain, each a member: reading is linear; a member is built when asked for."""
+    n = 20_000
+    header, _ = _population_parts(noise)
+    header = json.loads(json.dumps(header))
+    for a in header["arrays"]:
+        a["shape"] = [n]
+    parent = np.r_[dga.NO_PARENT, np.arange(n - 1)].astype("<u4")
+    offset = np.arange(n, dtype="<u4")
+    sigma = np.r_[0.0, np.full(n - 1, 0.01)].astype("<f4")
+    body = parent.tobytes() + offset.tobytes() + sigma.tobytes() + np.arange(n, dtype="<u4").tobytes()
+    pop = dga.loads(craft(header, body, kind=2))
+    assert len(pop.genomes) == n and max(pop.genomes.lengths()) == n - 1
+    last = pop.genomes[-1]
+    assert len(last) == n - 1 and last.offsets[:3] == (1, 2, 3) and last.init == 0
+    assert pop.genomes[:2] == (Genome(0), Genome(0, (1,), (0.01,)))
+
+
+def test_long_derived_genome_reads_its_offsets(noise):
+    kids = list(np.random.default_rng(0).integers(0, 40, 20_000))
+    g = Genome.derived_root(5)
+    modulus = derived.modulus(noise.length, ARCH.n_params)
+    for j in kids[:50]:
+        g = g.derived_child(int(j), 0.01, modulus)
+    offsets = derived.offsets(5, [int(j) for j in kids], modulus)
+    assert offsets[:50] == g.offsets  # the batched hash chain is the step-by-step one
+    gf = dga.GenomeFile(Genome(5, offsets, (0.01,) * len(kids), tuple(int(j) for j in kids)), noise, ARCH, ENV)
+    back = dga.loads(dga.dumps_genome(gf)).genome
+    assert back == gf.genome and back.children == gf.genome.children
+
+
+@pytest.mark.parametrize("raw, fragment", [
+    (b'{"a":1,"a":2}', "appears twice"),
+    (b'{"a":"\\ud800"}', "lone surrogate"),
+    (b'{"\\udfff":1}', "lone surrogate"),
+    (b'{"a":1e400}', "overflows a float64"),
+    (b'{"a":-1e400}', "overflows a float64"),
+    (b'{"a":' + b"[" * 64 + b"]" * 64 + b"}", "more than 64 levels"),
+])
+def test_strict_json(raw, fragment):
+    with pytest.raises(errors.DgaHeaderError, match=fragment):
+        dga.loads(craft(raw))
+
+
+def test_valid_surrogate_pairs_and_escaped_backslashes_are_text(noise):
+    h, body = _genome_parts(noise)
+    for value in ("\U0001F600", "\\ud800"):
+        assert dga.loads(craft(_with(h, meta={"note": value}), body)).meta == {"note": value}
+
+
+def test_info_prints_file_strings_as_text(tmp_path, noise):
+    """A header string with rich markup or control characters is printed as it is, not interpreted."""
+    from click.testing import CliRunner
+
+    from deepga_cli.cli.main import cli
+
+    h, body = _genome_parts(noise)
+    path = tmp_path / "odd.dga"
+    path.write_bytes(craft(_with(h, meta={"note": "[/bold]\x1b[31m"}, env=dict(ENV, id="[red]X-v0")), body))
+    result = CliRunner().invoke(cli, ["info", str(path)])
+    assert result.exit_code == 0, result.output
+    assert "[/bold]\\x1b[31m" in result.output and "[red]X-v0" in result.output

@@ -55,7 +55,7 @@ def flip(data: bytes, bit: int) -> bytes:
 
 
 def test_golden_files_are_small():
-    assert 10 >= len(GOLDEN) >= 9  # the exhaustive tests below cost ~ the total size, squared per file
+    assert 16 >= len(GOLDEN) >= 15  # the exhaustive tests below cost ~ the total size, squared per file
     assert all(len(d) < 1100 for d in GOLDEN.values())
 
 
@@ -193,3 +193,85 @@ def test_random_json_anywhere_in_a_golden_header(table, name, draw, value, defla
             assert theta.dtype == np.float32
         except DgaError:
             pass
+
+
+# --- schema fuzz: structured files with a correct checksum, so that every schema check runs -------
+# (issue 20: 282,591 such files found untyped errors in the reshape and quadratic population reads;
+# benchmarks/dga_fuzz.py runs the same generators for as long as you like)
+
+SCHEMA_FUZZ = settings(max_examples=600, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+HUGE = 2**40
+dims = st.one_of(st.integers(0, 3), st.just(HUGE), st.integers(0, 2**70))
+dtypes = st.sampled_from(["<u1", "<u4", "<u8", "<i8", "<f4", "<f8", "bits:1", "bits:7", "bits:28", "bits:32",
+                          "bits:0", "bits:33", "bits:07", "<f2", "u4", 7])
+declarations = st.lists(st.fixed_dictionaries({
+    "name": st.sampled_from(["seeds", "children", "node_parent", "node_offset", "node_sigma", "members",
+                             "node_child", "fitness", "obs_mean", "obs_std", "x"]),
+    "dtype": dtypes,
+    "shape": st.lists(dims, max_size=3) | st.lists(st.integers(0, 1), min_size=60, max_size=70),
+}), max_size=6)
+
+
+def _crafted(header: dict, body: bytes, kind: int, deflate: bool = False) -> bytes:
+    raw = json.dumps(header).encode()
+    raw = zlib.compress(raw) if deflate else raw
+    return rechecksum(struct.pack("<8sHBBI", dga.MAGIC, 1, kind, int(deflate), len(raw)) + raw + body)
+
+
+def _consume(obj, table):
+    """Everything a caller may ask of a parsed file must work: every member, and decoding small nets."""
+    genomes = [obj.genome] if isinstance(obj, dga.GenomeFile) else list(obj.genomes)
+    for g in genomes[:3]:
+        if obj.noise == table.identity and obj.arch.n_params <= 100_000:
+            try:
+                assert decode(g, obj.arch, table).dtype == np.float32
+            except DgaError:
+                pass
+
+
+@SCHEMA_FUZZ
+@given(st.sampled_from(sorted(GOLDEN)), declarations, st.binary(max_size=300), st.booleans())
+def test_random_array_declarations_with_a_valid_checksum(table, name, arrays, body, deflate):
+    header, _ = _header_and_body(GOLDEN[name])
+    header["arrays"] = arrays
+    if "sigmas" in header:
+        header["sigmas"] = [[max(1, len(body) // 4), 0.01]] if len(body) > 8 else []
+    obj = parse(_crafted(header, body, GOLDEN[name][10], deflate))
+    if obj is not None:
+        _consume(obj, table)
+
+
+u4s = st.one_of(st.integers(0, 12), st.just(0xFFFFFFFF), st.integers(0, 2**32 - 1))
+
+
+@SCHEMA_FUZZ
+@given(st.integers(0, 12).flatmap(lambda n: st.tuples(
+    st.lists(u4s, min_size=n, max_size=n), st.lists(u4s, min_size=n, max_size=n),
+    st.lists(st.sampled_from([0.0, -0.0, 0.01, 1e30]), min_size=n, max_size=n),
+    st.lists(st.integers(0, 14), max_size=8), st.none() | st.lists(u4s, min_size=n, max_size=n + 1))))
+def test_random_population_forests_with_a_valid_checksum(table, forest):
+    parent, offset, sigma, members, child = forest
+    header, _ = _header_and_body(GOLDEN["population-mlp-derived.dga"])
+    columns = [("node_parent", parent, "<u4"), ("node_offset", offset, "<u4"), ("node_sigma", sigma, "<f4"),
+               ("members", members, "<u4")] + ([("node_child", child, "<u4")] if child is not None else [])
+    header["arrays"] = [{"name": n, "dtype": dt, "shape": [len(v)]} for n, v, dt in columns]
+    body = b"".join(np.asarray(v, dtype=dt).tobytes() for _, v, dt in columns)
+    obj = parse(_crafted(header, body, 2))
+    if obj is not None:
+        _consume(obj, table)
+
+
+@SCHEMA_FUZZ
+@given(st.binary(max_size=40), st.integers(0, 33), st.lists(st.integers(-1, 400), max_size=3),
+       st.sampled_from(["bits:23", "<u4", "bits:32"]))
+def test_random_derived_genomes_with_a_valid_checksum(table, children, k, counts, seed_dtype):
+    header, body = _header_and_body(GOLDEN["genome-mlp-derived.dga"])
+    seeds = np.asarray([12345], "<u4").tobytes() if seed_dtype == "<u4" else dga.pack_bits([12345], int(seed_dtype[5:]))
+    header["arrays"] = [{"name": "seeds", "dtype": seed_dtype, "shape": [1]},
+                        {"name": "children", "dtype": "<u1", "shape": [len(children)]}]
+    header["derived"]["code"] = f"rice:{k}"
+    header["sigmas"] = [[c, 0.002] for c in counts]
+    obj = parse(_crafted(header, seeds + children, 1))
+    if obj is not None:
+        assert len(obj.genome.children) == sum(counts)
+        _consume(obj, table)
