@@ -550,7 +550,8 @@ def cases(noise):
 def test_every_error_class_of_the_spec_has_a_case(noise):
     covered = {cls for cls, _, _ in cases(noise)}
     dga_errors = {c for c in vars(errors).values() if isinstance(c, type) and issubclass(c, errors.DgaError)}
-    assert dga_errors - covered - {errors.DgaError, errors.DgaSeedRangeError} == set()
+    decode_time = {c for c in dga_errors if c.__name__ == "NonFiniteWeightsError"}  # a decoder's, not the reader's
+    assert dga_errors - covered - decode_time - {errors.DgaError, errors.DgaSeedRangeError} == set()
 
 
 def test_crafted_files_raise_exactly_their_error(noise):
@@ -632,17 +633,16 @@ def test_bad_files_are_the_crafted_bytes(noise):
 
 @pytest.mark.parametrize("name", sorted(BAD))
 def test_bad_file_raises_the_error_the_spec_names(name, table):
-    expected = getattr(errors, BAD[name]["error"])
     data = (VECTORS / "bad" / name).read_bytes()
     if name.startswith("decode-"):  # read-time valid; decoding against the 2^23 table fails
-        gf = dga.loads(data)
-        with pytest.raises(errors.DeepgaError) as e:
-            table.require(gf.noise)
-            decode(gf.genome, gf.arch, table)
-    else:
-        with pytest.raises(errors.DgaError) as e:
-            dga.loads(data)
-    assert type(e.value) is expected, (name, type(e.value).__name__, str(e.value))
+        from deepga_cli.genome import conformance
+
+        dga.loads(data)
+        assert conformance.result(VECTORS / "bad" / name, table.path.parents[1]) == {"error": BAD[name]["error"]}
+        return
+    with pytest.raises(errors.DgaError) as e:
+        dga.loads(data)
+    assert type(e.value) is getattr(errors, BAD[name]["error"]), (name, type(e.value).__name__, str(e.value))
     assert "\n" not in str(e.value)
 
 
@@ -650,6 +650,7 @@ def test_every_reader_error_class_has_a_bad_file():
     named = {rec["error"] for rec in BAD.values()}
     dga_errors = {c.__name__ for c in vars(errors).values() if isinstance(c, type) and issubclass(c, errors.DgaError)}
     assert dga_errors - {"DgaError"} <= named
+    assert {"NoiseTableMismatchError", "NonFiniteWeightsError"} <= named  # the decode-time errors
     assert sum(name.startswith("order-") for name in BAD) >= 10
 
 

@@ -87,6 +87,7 @@ def short(x, limit: int = 120) -> str:
 
 
 MAX_NDIM = 64  # dimensions of a declared array (numpy's own limit)
+MAX_DIGITS = 4300  # digits of a JSON integer (Python's default int parsing limit, made a rule)
 MAX_DEPTH = 64  # levels of nested objects and arrays, the header object being level 1
 MAX_ELEMENTS = 1 << 53  # product of a shape's non-zero entries: exact in every JSON reader (I-JSON)
 
@@ -104,6 +105,12 @@ def _finite_float(text: str) -> float:
     if not math.isfinite(value):
         raise _JsonRuleError(f"number {short(text, 40)} overflows a float64")
     return value
+
+
+def _bounded_int(text: str) -> int:
+    if len(text) - text.startswith("-") > MAX_DIGITS:
+        raise _JsonRuleError(f"an integer of {len(text) - text.startswith('-'):,} digits is longer than {MAX_DIGITS:,}")
+    return int(text)
 
 
 def _unique_keys(pairs: list) -> dict:
@@ -140,7 +147,7 @@ def parse_json(raw: bytes):
     """`raw` as strict JSON (formats/dga.md, "JSON"); DgaHeaderError naming the broken rule."""
     try:
         text = raw.decode("utf-8")
-        value = json.loads(text, parse_constant=_no_constant, parse_float=_finite_float,
+        value = json.loads(text, parse_constant=_no_constant, parse_float=_finite_float, parse_int=_bounded_int,
                            object_pairs_hook=_unique_keys)
         _check_tree(value)
     except UnicodeDecodeError as e:

@@ -324,6 +324,10 @@ def bad(noise) -> list[tuple[str, str, str, bytes]]:
          craft(edit(h, noise=dict(h["noise"])), encoding.pack_bits([limit + 1, 1, 2, 3], 23))),
         ("decode-table-sha256-differs", "NoiseTableMismatchError", "the table built from the identity has its sha256",
          craft(edit(h, noise=dict(h["noise"], sha256="0" * 64)), body)),
+        ("decode-weights-not-finite", "NonFiniteWeightsError", "decoded weights are finite",
+         craft(edit(h, sigmas=[[1, 3e38], [2, 0.01]]), body)),
+        ("json-integer-4301-digits", H, "an integer has at most 4,300 digits",
+         craft(text(h, '"sigmas":', '"meta":{"x":' + "9" * 4301 + '},"sigmas":'), body)),
         # --- error order: two defects, the first in order wins ---
         ("order-magic-before-version", "DgaBadMagicError", "magic before version",
          craft(h, body, magic=b"NOTADGA!", version=9)),
