@@ -776,3 +776,23 @@ def test_info_prints_file_strings_as_text(tmp_path, noise):
     result = CliRunner().invoke(cli, ["info", str(path)])
     assert result.exit_code == 0, result.output
     assert "[/bold]\\x1b[31m" in result.output and "[red]X-v0" in result.output
+
+
+def test_spec_generator_check_values(table):
+    """formats/dga.md, Noise table: the first 16 values and the prefix hashes it prints are the table's."""
+    import re
+
+    text = (ROOT / "formats" / "dga.md").read_text()
+    section = text.split("## Noise table", 1)[1].split("### Architecture description", 1)[0]
+    first16 = re.search(r"their 64 bytes are\s+`([0-9a-f]{128})`", section).group(1)
+    assert np.asarray(table.window(0, 16), dtype="<f4").tobytes().hex() == first16
+    decimals = re.search(r"shortest decimals\): `([^`]+)`", section).group(1)
+    assert [np.float32(x) for x in decimals.replace("\n", " ").split(",")] == list(table.window(0, 16))
+    hashes = dict(re.findall(r"(2\^20|2\^23|250,000,000)[^`]*`([0-9a-f]{64})`", section))
+    assert hashlib.sha256(np.asarray(table.window(0, 1 << 20), "<f4").tobytes()).hexdigest() == hashes["2^20"]
+    assert table.identity.sha256 == hashes["2^23"] == GOLDEN["noise"]["sha256"]
+    assert hashes["250,000,000"] in encoding.D1.decode()  # the paper table's identity D1 was built with
+    # chunks of any size give the same stream (the polar method's cached value carries over)
+    rs = np.random.RandomState(123)
+    chunked = np.concatenate([rs.randn(n) for n in (1, 6, 3, 6)]).astype(np.float32)
+    assert chunked.tobytes() == np.asarray(table.window(0, 16), np.float32).tobytes()

@@ -85,11 +85,12 @@ def offsets(init: int, children, modulus: int) -> tuple[int, ...]:
     return tuple((first8 % np.uint64(modulus)).tolist())
 
 
-def forest(parents, offsets, children, modulus: int) -> list[bool]:
+def forest(parents, offsets, children, modulus: int | None) -> list[bool]:
     """Which nodes of a population forest are derived; ValueError where a node breaks the rules.
 
     A root (parent NOT_DERIVED) with child 0 starts a lineage; a node with a child
-    index needs a derived parent, and its offset must be the one its index derives.
+    index needs a derived parent, and its offset must be the one its index derives
+    (not checked when `modulus` is None: the structure alone).
     """
     lineage: list[bytes | None] = [None] * len(parents)
     for i, (p, j) in enumerate(zip(parents, children)):
@@ -98,10 +99,13 @@ def forest(parents, offsets, children, modulus: int) -> list[bool]:
         if p == NOT_DERIVED:
             if j != 0:
                 raise ValueError(f"root node {i} has node_child {j}; a root's is 0 (derived) or {NOT_DERIVED}")
-            lineage[i] = root(offsets[i], modulus)
+            lineage[i] = b"" if modulus is None else root(offsets[i], modulus)
             continue
         if lineage[p] is None:
             raise ValueError(f"node {i} has child index {j} but its parent node {p} is not derived")
+        if modulus is None:
+            lineage[i] = b""
+            continue
         lineage[i] = step(lineage[p], j)
         if offsets[i] != offset(lineage[i], modulus):
             raise ValueError(f"node {i} has offset {offsets[i]:,}, but its child index {j} derives offset"

@@ -353,11 +353,12 @@ def _node_children(parts, par: list, off: list, noise: NoiseIdentity, arch: Arch
     if len(child) != len(par):
         raise DgaBodyError(f"node_child has {len(child)} entries for {len(par)} nodes")
     modulus = derived.modulus(noise.length, arch.n_params)
-    if modulus < 1 and any(j != derived.NOT_DERIVED for j in child):
-        raise DgaSeedRangeError(f"the network has {arch.n_params:,} parameters but the noise table only"
-                                f" {noise.length:,} values, so no offset can be derived")
     try:
-        return child, derived.forest(par, off, child, modulus)
+        is_derived = derived.forest(par, off, child, None)  # the structure: body errors come first
+        if modulus < 1 and any(is_derived):
+            raise DgaSeedRangeError(f"the network has {arch.n_params:,} parameters but the noise table only"
+                                    f" {noise.length:,} values, so no offset can be derived")
+        return child, derived.forest(par, off, child, modulus) if any(is_derived) else is_derived
     except ValueError as e:
         raise DgaBodyError(str(e)) from None
 

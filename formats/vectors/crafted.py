@@ -349,6 +349,8 @@ def bad(noise) -> list[tuple[str, str, str, bytes]]:
          craft(edit(dh, noise=dict(dh["noise"], length=100), arch=dict(dh["arch"], init="xavier")), db)),
         ("order-body-before-seed-range", B, "body checks before the derived modulus",
          craft(edit(dh, noise=dict(dh["noise"], length=100)), db[:-1] + bytes([db[-1] | 0x80]))),
+        ("order-node-child-rules-before-seed-range", B, "node_child structure before the derived modulus",
+         derived_nodes([5, 4], header=edit(dph, noise=dict(dph["noise"], length=100)))),
         ("order-body-before-trailing", B, "body before trailing bytes",
          craft(h, body[:-1] + bytes([body[-1] | 0x80]) + b"\0")),
         ("order-seed-range-before-trailing", "DgaSeedRangeError", "derived modulus before trailing bytes",
