@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import os
 import struct
 import zlib
 from pathlib import Path
@@ -199,7 +200,9 @@ def test_random_json_anywhere_in_a_golden_header(table, name, draw, value, defla
 # (issue 20: 282,591 such files found untyped errors in the reshape and quadratic population reads;
 # benchmarks/dga_fuzz.py runs the same generators for as long as you like)
 
-SCHEMA_FUZZ = settings(max_examples=600, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+# 600 cases per test in the suite (~10 s); benchmarks/dga_fuzz.py raises it through the environment.
+SCHEMA_FUZZ = settings(max_examples=int(os.environ.get("DGA_FUZZ_EXAMPLES", "600")), deadline=None,
+                       suppress_health_check=[HealthCheck.too_slow, HealthCheck.filter_too_much])
 HUGE = 2**40
 dims = st.one_of(st.integers(0, 3), st.just(HUGE), st.integers(0, 2**70))
 dtypes = st.sampled_from(["<u1", "<u4", "<u8", "<i8", "<f4", "<f8", "bits:1", "bits:7", "bits:28", "bits:32",
