@@ -250,10 +250,12 @@ BAD = [
     ("[-1]", "must be >= 0"),
     ("[8388000, [1, 0.1]]", "init offset 8,388,000 is out of range"),
     ("[1, [4400000, 0.1]]", "mutation 1 offset 4,400,000 is out of range"),
+    ("[" * 100_000 + "]" * 100_000, "nested too deeply"),  # was a RecursionError traceback
+    ("[" + "9" * 5000 + "]", "is not a valid seed list"),  # Python's integer digit limit
 ]
 
 
-@pytest.mark.parametrize("text, fragment", BAD, ids=[b[0] for b in BAD])
+@pytest.mark.parametrize("text, fragment", BAD, ids=[b[0][:40] for b in BAD])
 def test_import_errors_are_one_line(invoke, tmp_path, text, fragment):
     src = tmp_path / "bad.json"
     src.write_text(text)
