@@ -31,13 +31,13 @@ try:
 except ImportError:
     sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-import numpy as np  # noqa: E402
+import numpy as np
 
-from deepga_cli.genome import derived, dga  # noqa: E402
-from deepga_cli.genome.encoding import rice_best_k, rice_encode  # noqa: E402
-from deepga_cli.genome.genome import Genome  # noqa: E402
-from deepga_cli.genome.noise import NoiseIdentity  # noqa: E402
-from deepga_cli.policies.registry import mlp  # noqa: E402
+from deepga_cli.genome import derived, dga
+from deepga_cli.genome.encoding import rice_best_k, rice_encode
+from deepga_cli.genome.genome import Genome
+from deepga_cli.genome.noise import NoiseIdentity
+from deepga_cli.policies.registry import mlp
 
 NOISE = NoiseIdentity("numpy.random.RandomState.randn:float32", 123, 250_000_000, "0" * 64)
 ARCH = mlp((8,), 4, hidden=(16,))

@@ -662,7 +662,7 @@ def test_deepga_passes_the_conformance_runner(table):
 
     env = dict(os.environ, PYTHONPATH=str(ROOT), DEEPGA_CACHE_DIR=str(table.path.parents[1]))
     cmd = [sys.executable, str(VECTORS / "check.py"), sys.executable, "-m", "deepga_cli.genome.conformance"]
-    proc = subprocess.run(cmd, capture_output=True, text=True, env=env, timeout=600)
+    proc = subprocess.run(cmd, capture_output=True, text=True, env=env, timeout=600, check=False)
     assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-2000:]
     n = len(GOLDEN["files"]) + len(BAD)
     assert f"{n} of {n} vectors pass" in proc.stdout
@@ -676,7 +676,7 @@ def test_conformance_runner_reports_a_wrong_decoder(tmp_path):
     fake = tmp_path / "fake.py"
     fake.write_text("import sys, json\nfor _ in sys.argv[1:]: print(json.dumps({'params_sha256': []}))\n")
     proc = subprocess.run([sys.executable, str(VECTORS / "check.py"), sys.executable, str(fake)],
-                          capture_output=True, text=True, timeout=120)
+                          capture_output=True, text=True, timeout=120, check=False)
     assert proc.returncode == 1
     assert proc.stdout.count("FAIL") == len(BAD) + sum(1 for r in GOLDEN["files"].values()
                                                        if r.get("member_params_sha256", [None]) != [])

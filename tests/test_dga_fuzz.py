@@ -268,7 +268,7 @@ def test_random_population_forests_with_a_valid_checksum(table, forest):
 @given(st.binary(max_size=40), st.integers(0, 33), st.lists(st.integers(-1, 400), max_size=3),
        st.sampled_from(["bits:23", "<u4", "bits:32"]))
 def test_random_derived_genomes_with_a_valid_checksum(table, children, k, counts, seed_dtype):
-    header, body = _header_and_body(GOLDEN["genome-mlp-derived.dga"])
+    header, _ = _header_and_body(GOLDEN["genome-mlp-derived.dga"])
     seeds = np.asarray([12345], "<u4").tobytes() if seed_dtype == "<u4" else dga.pack_bits([12345], int(seed_dtype[5:]))
     header["arrays"] = [{"name": "seeds", "dtype": seed_dtype, "shape": [1]},
                         {"name": "children", "dtype": "<u1", "shape": [len(children)]}]

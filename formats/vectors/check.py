@@ -39,7 +39,8 @@ def expectations(doc: dict) -> list[tuple[str, Path, dict]]:
 def run(decoder: list[str], paths: list[Path], timeout: float) -> list[object]:
     """The decoder's parsed output lines for `paths` (a string where a line is not JSON)."""
     try:
-        proc = subprocess.run(decoder + [str(p) for p in paths], capture_output=True, text=True, timeout=timeout)
+        proc = subprocess.run(decoder + [str(p) for p in paths], capture_output=True, text=True, timeout=timeout,
+                              check=False)
     except (OSError, subprocess.TimeoutExpired) as e:
         return [f"decoder failed: {e}"] * len(paths)
     lines = [line for line in proc.stdout.splitlines() if line.strip()]
