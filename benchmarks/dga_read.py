@@ -45,12 +45,17 @@ ENV = {"id": "LunarLander-v3", "profile": "deepga-v1"}
 
 
 def best_of(fn, repeat: int = 3) -> float:
-    times = []
+    """Best wall time of `repeat` calls; CPU time of that call too (a shared VM's queueing inflates the wall)."""
+    best = (float("inf"), 0.0)
     for _ in range(repeat):
-        t = time.perf_counter()
+        t, c = time.perf_counter(), time.process_time()
         fn()
-        times.append(time.perf_counter() - t)
-    return min(times)
+        best = min(best, (time.perf_counter() - t, time.process_time() - c))
+    CPU[fn] = best[1]
+    return best[0]
+
+
+CPU: dict = {}
 
 
 def former_rice_decode(data: bytes, k: int, count: int) -> list[int]:
@@ -85,18 +90,18 @@ def derived_case(m: int) -> None:
     data = dga.dumps_genome(dga.GenomeFile(g, NOISE, ARCH, ENV))
     back = dga.loads(data)
     assert back.genome == g and back.genome.children == g.children
-    new = best_of(lambda: dga.loads(data))
+    fn = lambda: dga.loads(data)  # noqa: E731
+    new = best_of(fn)
+    new_cpu = CPU[fn]
     k = rice_best_k(kids)  # the parameter the writer chose
     coded = rice_encode(kids, k)
-    t = time.perf_counter()
+    t, c = time.perf_counter(), time.process_time()
     assert former_rice_decode(coded, k, m) == kids
-    former = time.perf_counter() - t
-    t = time.perf_counter()
     assert former_offsets(7, kids, modulus) == g.offsets
-    former += time.perf_counter() - t
+    former, former_cpu = time.perf_counter() - t, time.process_time() - c
     print(f"derived genome, {m:,} mutations, {len(data):,} bytes (rice:{k}):")
-    print(f"  open now {new:.3f} s ({new / m * 1e6:.2f} us per mutation); former reader's loops {former:.3f} s"
-          f" ({former / m * 1e6:.2f} us); {former / new:.1f}x")
+    print(f"  open now {new:.3f} s wall, {new_cpu:.3f} s CPU ({new_cpu / m * 1e6:.2f} us per mutation);"
+          f" the former reader's two loops alone {former:.3f} s wall, {former_cpu:.3f} s CPU; {former_cpu / new_cpu:.1f}x")
 
 
 def chain_file(n: int) -> bytes:

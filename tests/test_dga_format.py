@@ -796,3 +796,47 @@ def test_spec_generator_check_values(table):
     rs = np.random.RandomState(123)
     chunked = np.concatenate([rs.randn(n) for n in (1, 6, 3, 6)]).astype(np.float32)
     assert chunked.tobytes() == np.asarray(table.window(0, 16), np.float32).tobytes()
+
+
+def test_spec_generator_without_numpy(table):
+    """The generator exactly as formats/dga.md describes it (MT19937, genrand_res53, polar method), in plain
+    Python, gives the table's first 2,001 values: an odd count, so the cached second value is used."""
+    import math
+
+    mt, index = [123], 624
+    for i in range(1, 624):
+        mt.append((1812433253 * (mt[-1] ^ (mt[-1] >> 30)) + i) & 0xFFFFFFFF)
+
+    def next32() -> int:
+        nonlocal index
+        if index == 624:
+            for i in range(624):
+                y = (mt[i] & 0x80000000) | (mt[(i + 1) % 624] & 0x7FFFFFFF)
+                mt[i] = mt[(i + 397) % 624] ^ (y >> 1) ^ (0x9908B0DF if y & 1 else 0)
+            index = 0
+        y = mt[index]
+        index += 1
+        y ^= y >> 11
+        y ^= (y << 7) & 0x9D2C5680
+        y ^= (y << 15) & 0xEFC60000
+        return y ^ (y >> 18)
+
+    def double() -> float:
+        a, b = next32() >> 5, next32() >> 6
+        return (a * 67108864.0 + b) / 9007199254740992.0
+
+    cached, out = None, []
+    while len(out) < 2001:
+        if cached is not None:
+            out.append(cached)
+            cached = None
+            continue
+        while True:
+            x1, x2 = 2 * double() - 1, 2 * double() - 1
+            r2 = x1 * x1 + x2 * x2
+            if 0 < r2 < 1:
+                break
+        f = math.sqrt(-2 * math.log(r2) / r2)
+        cached = f * x1
+        out.append(f * x2)
+    assert np.asarray(out, np.float32).tobytes() == np.asarray(table.window(0, 2001), np.float32).tobytes()
