@@ -783,7 +783,7 @@ def test_spec_generator_check_values(table):
     import re
 
     text = (ROOT / "formats" / "dga.md").read_text()
-    section = text.split("## Noise table", 1)[1].split("### Architecture description", 1)[0]
+    section = text.split("## Noise table", 1)[1].split("## Architecture description", 1)[0]
     first16 = re.search(r"their 64 bytes are\s+`([0-9a-f]{128})`", section).group(1)
     assert np.asarray(table.window(0, 16), dtype="<f4").tobytes().hex() == first16
     decimals = re.search(r"shortest decimals\): `([^`]+)`", section).group(1)
