@@ -840,3 +840,11 @@ def test_spec_generator_without_numpy(table):
         cached = f * x1
         out.append(f * x2)
     assert np.asarray(out, np.float32).tobytes() == np.asarray(table.window(0, 2001), np.float32).tobytes()
+
+
+def test_writer_refuses_obs_norm_the_reader_rejects(noise):
+    image = atari_large()
+    for arch, std in ((image, np.ones(1)), (ARCH, np.r_[np.ones(7), 0.0])):
+        gf = dga.GenomeFile(Genome(1), noise, arch, ENV, obs_mean=np.zeros(len(std)), obs_std=std)
+        with pytest.raises(ValueError, match="obs_norm is for vector inputs"):
+            dga.dumps_genome(gf)

@@ -132,6 +132,8 @@ def _common_header(noise, arch, env, meta, obs_mean, obs_std, arrays, body):
     if (obs_mean is None) != (obs_std is None):
         raise ValueError("obs_mean and obs_std go together")
     if obs_mean is not None:
+        if len(arch.input_shape) != 1 or not (np.asarray(obs_std) > 0).all():
+            raise ValueError("obs_norm is for vector inputs, with every std > 0 (formats/dga.md, Body)")
         for name, a in (("obs_mean", obs_mean), ("obs_std", obs_std)):
             a = np.asarray(a, dtype="<f8")
             arrays.append({"name": name, "dtype": "<f8", "shape": list(a.shape)})
