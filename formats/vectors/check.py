@@ -17,6 +17,7 @@ named in vectors.json ("noise").
 from __future__ import annotations
 
 import argparse
+import hashlib
 import json
 import subprocess
 import sys
@@ -78,6 +79,12 @@ def main(argv=None) -> int:
         ap.error("give the decoder command")
     doc = json.loads((HERE / "vectors.json").read_text())
     cases = expectations(doc)
+    records = {**doc["files"], **{f"bad/{n}": r for n, r in doc["bad"].items()}}
+    altered = [name for name, path, _ in cases
+               if not path.exists() or hashlib.sha256(path.read_bytes()).hexdigest() != records[name]["sha256"]]
+    if altered:  # a damaged checkout would test the wrong thing
+        print(f"vector files missing or not the ones vectors.json records: {', '.join(altered[:5])}", file=sys.stderr)
+        return 2
     paths = [p for _, p, _ in cases]
     if args.per_file:
         got = [run(args.decoder, [p], args.timeout)[0] for p in paths]
