@@ -3,9 +3,13 @@
 The files index a prefix noise table of 2^23 values (the first 8,388,608 of the
 paper's table, 32 MB), so that tests can build it in a fraction of a second.
 Everything here is a literal: running this twice, or on another machine, gives
-the same bytes. The tests (tests/test_dga_format.py) import this module and
-check that the writer still reproduces every file byte for byte and that each
-file still decodes to the recorded params_sha256.
+the same bytes. The good files come from deepga's writer (`files`) or are
+crafted byte by byte (`crafted.good`); the bad files in bad/, one per
+MUST-reject rule, are crafted too (`crafted.bad`) and listed in vectors.json
+"bad" with the error the spec names. The tests (tests/test_dga_format.py)
+import this module and check that the writer still reproduces every file byte
+for byte, that each good file still decodes to the recorded params_sha256 and
+that each bad file raises its error; `check.py` runs any decoder over them.
 
     python formats/vectors/make_vectors.py            # (re)write the files and vectors.json
     python formats/vectors/make_vectors.py --check    # compare only; exit 1 on any difference
