@@ -169,7 +169,7 @@ TEXT_SUFFIXES = {".py", ".md", ".sh", ".toml", ".txt", ".json", ".cfg", ".yml", 
 
 def test_nothing_refers_to_a_file_outside_the_repository():
     """Comments, docs and tests cite docs/ and tests/data/, never a design note or reference kept elsewhere."""
-    skip = {".git", "__pycache__", "runs", ".pytest_cache", "build", "dist"}
+    skip = {".git", "__pycache__", "runs", ".pytest_cache", ".hypothesis", "build", "dist"}  # tool caches hold absolute paths
     found = []
     for folder, dirs, files in os.walk(ROOT):
         dirs[:] = [d for d in dirs if d not in skip and not d.endswith(".egg-info")]  # build output
