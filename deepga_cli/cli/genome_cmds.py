@@ -9,6 +9,7 @@ from pathlib import Path
 import click
 
 from deepga_cli.cli.common import build_progress, console, noise_options, open_table, print_json
+from deepga_cli.engine import weight_formats
 from deepga_cli.genome import compact, dga, export
 from deepga_cli.genome.atomic import write_atomic
 from deepga_cli.genome.decode import decode
@@ -20,23 +21,39 @@ GENOME_FILE = click.Path(exists=True, dir_okay=False, path_type=Path)
 
 @click.command("decode")
 @click.argument("genome", type=GENOME_FILE)
-@click.option("-o", "--output", type=click.Path(dir_okay=False, path_type=Path), required=True, help="Where to write the weights.")
-@click.option("--format", "fmt", type=click.Choice(export.FORMATS), default=None, help="Output format [default: from the suffix, else h5].")
+@click.option("-o", "--output", type=click.Path(dir_okay=False, path_type=Path), required=True,
+              help="Where to write the weights; the suffix picks the format: .h5, .npz, .onnx or .pt.")
+@click.option("--format", "fmt", type=click.Choice(weight_formats.FORMATS), default=None,
+              help="Output format, whatever the suffix [default: from the suffix].")
 @noise_options
 @click.option("--quiet", is_flag=True, help="Print nothing but errors.")
 def decode_cmd(genome, output, fmt, cache_dir, noise_file, quiet):
-    """Decode GENOME (.dga) into its full network and export it (HDF5 or .npz)."""
+    """Decode GENOME (.dga) into its full network and export it.
+
+    \b
+    .h5 / .hdf5  HDF5, one float32 dataset per tensor, checksums as attributes
+    .npz         the same tensors for numpy
+    .onnx        ONNX (opset 17): raw observations in, outputs (and action) out
+    .pt          a torch state_dict (tensors only) for deepga_cli.api.PolicyNet
+    """
+    fmt = weight_formats.format_for(output, fmt)  # before any decoding: a wrong name fails at once
     con = console(quiet)
     data = genome.read_bytes()
     gf = dga.expect_genome(dga.loads(data, str(genome)), str(genome))
-    fmt = fmt or ("npz" if output.suffix == ".npz" else "h5")
     table = open_table(gf.noise, cache_dir, noise_file, con)
     t0 = time.perf_counter()
     theta = decode(gf.genome, gf.arch, table)
     seconds = time.perf_counter() - t0
-    attrs = export.export(output, gf, theta, hashlib.sha256(data).hexdigest(), fmt)
-    con.print(f"decoded {genome} ({len(gf.genome)} mutations, {theta.size:,} parameters) in {seconds:.2f} s")
-    con.print(f"wrote {output} ({fmt}); params_sha256 {attrs['params_sha256']}")
+    if fmt in ("onnx", "pt"):
+        from deepga_cli.engine import netexport  # here, not at the top: torch loads in seconds
+
+        attrs = netexport.write_weights(output, gf, theta, hashlib.sha256(data).hexdigest(), fmt)
+    else:
+        attrs = export.export(output, gf, theta, hashlib.sha256(data).hexdigest(), fmt)
+    n = len(gf.genome)
+    con.print(f"decoded {genome} ({n} mutation{'s' * (n != 1)}, {theta.size:,} parameters) in {seconds:.2f} s")
+    how = f" opset {weight_formats.ONNX_OPSET}" if fmt == "onnx" else ""
+    con.print(f"wrote {output} ({fmt}{how}); params_sha256 {attrs['params_sha256']}")
 
 
 def genome_summary(path: Path, data: bytes, obj) -> dict:
