@@ -13,7 +13,7 @@ from deepga_cli.engine import weight_formats
 from deepga_cli.genome import compact, dga, export
 from deepga_cli.genome.atomic import write_atomic
 from deepga_cli.genome.decode import decode
-from deepga_cli.genome.genome import sigma_runs
+from deepga_cli.genome.summary import genome_summary
 from deepga_cli.genome.noise import GENERATOR, PAPER_LENGTH, PAPER_SEED, NoiseSpec, NoiseTable, build, default_cache_dir
 
 GENOME_FILE = click.Path(exists=True, dir_okay=False, path_type=Path)
@@ -54,46 +54,6 @@ def decode_cmd(genome, output, fmt, cache_dir, noise_file, quiet):
     con.print(f"decoded {genome} ({n} mutation{'s' * (n != 1)}, {theta.size:,} parameters) in {seconds:.2f} s")
     how = f" opset {weight_formats.ONNX_OPSET}" if fmt == "onnx" else ""
     con.print(f"wrote {output} ({fmt}{how}); params_sha256 {attrs['params_sha256']}")
-
-
-def genome_summary(path: Path, data: bytes, obj) -> dict:
-    """The facts `info` reports, as JSON-ready data."""
-    arch = obj.arch
-    weights_bytes = arch.n_params * 4
-    out = {
-        "file": str(path),
-        "file_bytes": len(data),
-        "file_sha256": hashlib.sha256(data).hexdigest(),
-        "format_version": dga.VERSION,
-        "kind": "genome" if isinstance(obj, dga.GenomeFile) else "population",
-        "noise": obj.noise.to_json(),
-        "arch": arch.to_json(),
-        "arch_name": arch.name,
-        "n_params": arch.n_params,
-        "tensors": {t.name: list(t.shape) for t in arch.tensors()},
-        "env": obj.env,
-        "meta": obj.meta,
-        "obs_norm": obj.obs_mean is not None,
-    }
-    if isinstance(obj, dga.GenomeFile):
-        g = obj.genome
-        out.update(
-            genome_sha256=g.digest(),
-            init_offset=g.init,
-            n_mutations=len(g),
-            derived=g.children is not None,
-            child_index_max=max(g.children, default=None) if g.children is not None else None,
-            sigmas=[[c, s] for c, s in sigma_runs(g.sigmas)],
-            compression_ratio=weights_bytes / len(data),
-        )
-    else:
-        out.update(
-            n_members=len(obj.genomes),
-            n_mutations_max=max((len(g) for g in obj.genomes), default=0),
-            state_keys=sorted(obj.state),
-            compression_ratio=weights_bytes * len(obj.genomes) / len(data),
-        )
-    return out
 
 
 @click.command("info")

@@ -9,6 +9,7 @@ import click
 
 from deepga_cli.cli.common import build_progress, console
 from deepga_cli.cli.render import TrainDisplay
+from deepga_cli.cli.run_setup import LOG_KINDS, config_from_file, show_dry_run, start_run, undo_failed_start
 from deepga_cli.engine.config import ALGORITHMS, SEED_MODES, RunOptions
 from deepga_cli.engine.presets import PRESETS, TEST_EPISODES
 from deepga_cli.envs import FAMILIES
@@ -107,15 +108,26 @@ def _speed_options(f):
     return f
 
 
+def _log_option(f):
+    return click.option("--log", "log_kinds", multiple=True, type=click.Choice(LOG_KINDS),
+                        help="Also log each generation to log.csv, tensorboard/ or W&B (repeat to combine;"
+                             " pip install 'deepga[tensorboard]' / 'deepga[wandb]'); step = game frames.")(f)
+
+
 @click.command("train")
 @_options
 @_speed_options
-@click.option("--out", type=click.Path(file_okay=False, path_type=Path), default=None,
+@_log_option
+@click.option("-o", "--output", "--out", "out", type=click.Path(file_okay=False, path_type=Path), default=None,
               help="Run folder [default: runs/ENV-ALGO-seedSEED].")
+@click.option("--config", "config_file", type=click.Path(exists=True, dir_okay=False, path_type=Path), default=None,
+              help="Start from this config: a run's config.json (or a JSON of config fields); options given override it.")
+@click.option("--dry-run", is_flag=True, help="Print the resolved config and the budget's estimated time, then exit.")
 @click.option("--force", is_flag=True, help="Overwrite an existing run in --out.")
 @click.option("--test-episodes", type=click.IntRange(0), default=None,
               help="Test episodes to score best.dga with at the end [default: from the preset; quickstart 8].")
-def train_cmd(preset, workers, slots, device, ray_address, quiet, cache_dir, out, force, test_episodes, **values):
+def train_cmd(preset, workers, slots, device, ray_address, quiet, cache_dir, log_kinds, out, config_file, dry_run, force,
+              test_episodes, **values):
     """Train with the GA (or random search) until the frame budget is spent.
 
     Writes a run folder: config.json, log.jsonl, elite.dga, best.dga and
@@ -123,14 +135,17 @@ def train_cmd(preset, workers, slots, device, ray_address, quiet, cache_dir, out
     """
     from deepga_cli.engine import run as run_mod  # here, not at the top: torch loads in seconds, --help in none
 
-    base = PRESETS[preset]
+    base = PRESETS[preset] if config_file is None else config_from_file(config_file, PRESETS[preset])
     changes = {k: v for k, v in values.items() if v is not None and (k != "sigma_schedule" or v)}
     config = base.replace(**changes)
     out = out or Path("runs") / f"{config.env.replace('/', '_')}-{config.algo}-seed{config.seed}"
     con = console(quiet)
     options = RunOptions(workers=workers, slots=slots, device=device, ray=ray_address)
-    run = run_mod.start(out, config, options, force=force, cache_dir=cache_dir, progress=build_progress(con))
-    _drive(run, con, quiet)
+    if dry_run:
+        return show_dry_run(config, options, out, cache_dir, con)
+    run = start_run(out, config, options, force, cache_dir, build_progress(con))
+    with undo_failed_start(out):  # nothing to resume before the first checkpoint: a retry needs no --force
+        _drive(run, con, quiet, log_kinds)
     n = TEST_EPISODES.get(preset, 0) if test_episodes is None else test_episodes
     if n and run.strategy.best is not None:
         _test(run, n, console())
@@ -141,14 +156,15 @@ def train_cmd(preset, workers, slots, device, ray_address, quiet, cache_dir, out
 @click.option("--frames", type=Frames(), default=None, help="New budget in game frames.")
 @click.option("--generations", type=click.IntRange(1), default=None, help="New generation limit.")
 @_speed_options
-def resume_cmd(run_folder, frames, generations, workers, slots, device, ray_address, quiet, cache_dir):
+@_log_option
+def resume_cmd(run_folder, frames, generations, workers, slots, device, ray_address, quiet, cache_dir, log_kinds):
     """Continue RUN_FOLDER from its last checkpoint (optionally with a new budget)."""
     from deepga_cli.engine import run as run_mod
 
     con = console(quiet)
     options = RunOptions(workers=workers, slots=slots, device=device, ray=ray_address)
     run = run_mod.resume(run_folder, frames, generations, options, cache_dir=cache_dir, progress=build_progress(con))
-    _drive(run, con, quiet)
+    _drive(run, con, quiet, log_kinds)
 
 
 def _test(run, episodes: int, con) -> None:
@@ -171,13 +187,16 @@ def _test(run, episodes: int, con) -> None:
               f" (full protocol: deepga eval {run.folder / 'best.dga'} --episodes 200)")
 
 
-def _drive(run, con, quiet: bool) -> None:
+def _drive(run, con, quiet: bool, log_kinds=()) -> None:
     from deepga_cli.engine import run as run_mod
+    from deepga_cli.engine.loggers import open_loggers
 
     display = TrainDisplay(con, run, quiet)
-    with display:
+    doc = {"config": run.config.to_json(), "env": {"id": run.env_spec.id}, "run_id": run.run_id}
+    with open_loggers(log_kinds, run.folder, run.run_id, doc, run.frames_total) as loggers, display:
         for record in run_mod.train(run):
             display.update(record)
+            loggers.log(record)
     display.summary()
 
 

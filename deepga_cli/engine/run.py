@@ -28,6 +28,7 @@ import numpy as np
 from deepga_cli import __version__
 from deepga_cli.engine.config import RunOptions, TrainConfig
 from deepga_cli.engine.evaluator import WorkerSetup, make_evaluator
+from deepga_cli.engine.provenance import describe
 from deepga_cli.engine.strategies import STRATEGIES, Strategy
 from deepga_cli.engine.worker import check_device
 from deepga_cli.envs import env_info, resolve_env
@@ -142,6 +143,7 @@ def _write_config(run: Run) -> None:
         "arch": run.arch.to_json(),
         "n_params": run.arch.n_params,
         "noise": run.table.identity.to_json(),
+        "provenance": describe(),  # the command line, versions and platform of the latest start or resume
     }
     write_atomic(run.folder / "config.json", json.dumps(doc, indent=2, sort_keys=True).encode())
 
