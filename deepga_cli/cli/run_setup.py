@@ -12,7 +12,7 @@ from deepga_cli.engine.config import TrainConfig
 from deepga_cli.engine.loggers import LOG_KINDS
 from deepga_cli.errors import ConfigError
 
-__all__ = ["LOG_KINDS", "config_from_file", "start_run", "undo_failed_start", "show_dry_run"]
+__all__ = ["LOG_KINDS", "config_from_file", "undo_failed_start", "show_dry_run"]
 
 
 def config_from_file(path: Path, base: TrainConfig) -> TrainConfig:
@@ -35,14 +35,17 @@ def config_from_file(path: Path, base: TrainConfig) -> TrainConfig:
 
 
 @contextmanager
-def undo_failed_start(folder: Path):
-    """A run that fails before its first checkpoint leaves no folder behind (a retry then needs no --force)."""
+def undo_failed_start(folder: Path, force: bool = False):
+    """A run that fails before its first checkpoint leaves no folder behind (a retry then needs no --force).
+
+    A folder that already holds a run (refused without --force) is left as it is."""
     folder = Path(folder)
     existed = folder.exists()
+    held = any((folder / f).exists() for f in ("config.json", "log.jsonl", "checkpoint.dga"))
     try:
         yield
     except BaseException:
-        if not (folder / "checkpoint.dga").exists():
+        if (force or not held) and not (folder / "checkpoint.dga").exists():
             for name in ("config.json", "log.jsonl", "log.csv", "elite.dga", "best.dga"):
                 (folder / name).unlink(missing_ok=True)
             for name in ("tensorboard", "wandb", "behaviors"):
@@ -50,14 +53,6 @@ def undo_failed_start(folder: Path):
             if not existed and folder.is_dir() and not any(folder.iterdir()):
                 folder.rmdir()
         raise
-
-
-def start_run(out, config, options, force, cache_dir, progress):
-    """`run.start`, its folder removed again if the start itself fails."""
-    from deepga_cli.engine import run as run_mod
-
-    with undo_failed_start(out):
-        return run_mod.start(out, config, options, force=force, cache_dir=cache_dir, progress=progress)
 
 
 def _duration(seconds: float) -> str:

@@ -9,7 +9,7 @@ import click
 
 from deepga_cli.cli.common import build_progress, console
 from deepga_cli.cli.render import TrainDisplay
-from deepga_cli.cli.run_setup import LOG_KINDS, config_from_file, show_dry_run, start_run, undo_failed_start
+from deepga_cli.cli.run_setup import LOG_KINDS, config_from_file, show_dry_run, undo_failed_start
 from deepga_cli.engine.config import ALGORITHMS, SEED_MODES, RunOptions
 from deepga_cli.engine.presets import PRESETS, TEST_EPISODES
 from deepga_cli.envs import FAMILIES
@@ -143,8 +143,8 @@ def train_cmd(preset, workers, slots, device, ray_address, quiet, cache_dir, log
     options = RunOptions(workers=workers, slots=slots, device=device, ray=ray_address)
     if dry_run:
         return show_dry_run(config, options, out, cache_dir, con)
-    run = start_run(out, config, options, force, cache_dir, build_progress(con))
-    with undo_failed_start(out):  # nothing to resume before the first checkpoint: a retry needs no --force
+    with undo_failed_start(out, force):  # nothing to resume before the first checkpoint: a retry needs no --force
+        run = run_mod.start(out, config, options, force=force, cache_dir=cache_dir, progress=build_progress(con))
         _drive(run, con, quiet, log_kinds)
     n = TEST_EPISODES.get(preset, 0) if test_episodes is None else test_episodes
     if n and run.strategy.best is not None:

@@ -1,0 +1,106 @@
+"""`deepga train --log csv|tensorboard|wandb`: the per-generation metrics of log.jsonl, step = game frames."""
+
+from __future__ import annotations
+
+import csv
+import json
+
+import pytest
+from click.testing import CliRunner
+
+from deepga_cli.cli.main import cli
+from deepga_cli.engine import provenance
+from deepga_cli.engine.loggers import scalars
+from helpers import assert_one_error_line
+
+TINY = ["--preset", "hard-maze", "--population", "8", "--truncation", "3", "--noise-length", str(1 << 22),
+        "--workers", "1", "--test-episodes", "0"]
+
+
+def _train(tmp_path, cache, *extra, generations=2, out="run"):
+    r = CliRunner().invoke(cli, ["train", *TINY, "--generations", str(generations), "-o", str(tmp_path / out),
+                                 "--cache-dir", str(cache), *extra])
+    assert r.exit_code == 0, r.output
+    return tmp_path / out
+
+
+def _log(folder):
+    return [json.loads(line) for line in (folder / "log.jsonl").read_text().splitlines()]
+
+
+def test_csv_holds_the_log_and_survives_a_resume(tmp_path, noise_cache):
+    folder = _train(tmp_path, noise_cache, "--log", "csv")
+    r = CliRunner().invoke(cli, ["resume", str(folder), "--generations", "3", "--workers", "1", "--log", "csv",
+                                 "--cache-dir", str(noise_cache)])
+    assert r.exit_code == 0, r.output
+    rows = list(csv.DictReader((folder / "log.csv").open()))
+    log = _log(folder)
+    assert [int(r["generation"]) for r in rows] == [1, 2, 3]
+    for row, rec in zip(rows, log):
+        for k, v in rec.items():
+            if not isinstance(v, (list, dict)):
+                assert row[k] == str(v), k
+
+
+def test_tensorboard_scalars_are_the_log_fields_at_game_frames(tmp_path, noise_cache):
+    pytest.importorskip("tensorboard")
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    folder = _train(tmp_path, noise_cache, "--log", "tensorboard", "--log", "csv")
+    acc = EventAccumulator(str(folder / "tensorboard"))
+    acc.Reload()
+    log = _log(folder)
+    assert set(acc.Tags()["scalars"]) == set(scalars(log[0])) - {"frames"}
+    events = acc.Scalars("elite_score")
+    assert [e.step for e in events] == [r["frames"] for r in log]
+    assert [e.value for e in events] == pytest.approx([r["elite_score"] for r in log])
+
+
+def _wandb_history(path) -> list[dict]:
+    """The history rows of an offline W&B run file (a LevelDB-style log of protobuf Records, 32 KiB blocks)."""
+    import struct
+
+    from wandb.proto import wandb_internal_pb2 as pb
+
+    data, pos, part, rows = path.read_bytes(), 7, b"", []  # 7: the ":W&B" magic and version
+    while pos + 7 <= len(data):
+        left = 32768 - pos % 32768
+        if left < 7:  # a block's tail too short for a record header is padding
+            pos += left
+            continue
+        _, n, kind = struct.unpack("<IHB", data[pos:pos + 7])
+        part, pos = part + data[pos + 7:pos + 7 + n], pos + 7 + n
+        if kind in (1, 4):  # a whole record, or the last piece of one
+            rec = pb.Record()
+            rec.ParseFromString(part)
+            part = b""
+            if rec.WhichOneof("record_type") == "history":
+                row = {(i.key or "/".join(i.nested_key)): json.loads(i.value_json) for i in rec.history.item}
+                rows.append(dict(row, _step=rec.history.step.num))
+    return rows
+
+
+def test_wandb_offline_run_gets_the_metrics_at_game_frames(tmp_path, noise_cache, monkeypatch):
+    pytest.importorskip("wandb")
+    monkeypatch.setenv("WANDB_MODE", "offline")
+    monkeypatch.setenv("WANDB_SILENT", "true")
+    folder = _train(tmp_path, noise_cache, "--log", "wandb")
+    (run_file,) = (folder / "wandb").glob("offline-run-*/*.wandb")
+    rows = _wandb_history(run_file)
+    log = _log(folder)
+    assert [r["_step"] for r in rows] == [r["frames"] for r in log]
+    for row, rec in zip(rows, log):
+        assert {k: row[k] for k in scalars(rec)} == pytest.approx(scalars(rec))
+
+
+def test_an_unknown_logger_is_a_usage_error(tmp_path, noise_cache):
+    r = CliRunner().invoke(cli, ["train", *TINY, "--log", "mlflow", "-o", str(tmp_path / "x")])
+    assert_one_error_line(r, "--log", "csv", "tensorboard", "wandb")
+
+
+def test_config_json_records_command_versions_and_platform(tmp_path, noise_cache):
+    folder = _train(tmp_path, noise_cache, generations=1)
+    p = json.loads((folder / "config.json").read_text())["provenance"]
+    assert set(p["versions"]) == set(provenance.LIBRARIES) and p["versions"]["torch"] and p["versions"]["numpy"]
+    assert p["deepga"] and p["platform"] and p["python"]
+    assert "command" in p
