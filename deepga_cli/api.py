@@ -27,7 +27,7 @@ from deepga_cli.engine.evaluate import evaluate as _evaluate_genome
 from deepga_cli.engine.evaluate import test_max_frames
 from deepga_cli.engine.evaluator import WorkerSetup, make_evaluator
 from deepga_cli.engine.loggers import LOG_KINDS, open_loggers
-from deepga_cli.engine.netexport import PolicyNet, load_pt, policy_net
+from deepga_cli.engine.netexport import PolicyNet, policy_net
 from deepga_cli.engine.presets import PRESETS
 from deepga_cli.engine.strategies import STRATEGIES, Outcome, Strategy, Task
 from deepga_cli.engine.weight_formats import FORMATS, format_for
@@ -42,7 +42,7 @@ from deepga_cli.genome.summary import genome_summary
 __all__ = [
     "TrainConfig", "RunOptions", "PRESETS", "preset", "GenomeFile", "Genome", "NoiseTable", "Net", "Scores",
     "PolicyNet", "Strategy", "Task", "Outcome", "DeepgaError", "LOG_KINDS", "FORMATS",
-    "load_genome", "inspect", "noise_table", "decode", "policy", "export", "load_pt", "evaluate",
+    "load_genome", "inspect", "noise_table", "decode", "policy", "export", "evaluate",
     "train", "resume", "network", "strategy", "evaluator",
 ]
 

@@ -12,6 +12,7 @@ import argparse
 from pathlib import Path
 
 import numpy as np
+import torch
 
 import deepga_cli.api as dg
 
@@ -42,7 +43,7 @@ def main(generations: int, out: Path) -> None:
     scores = dg.evaluate(best, episodes=1)
     print(f"test score {scores.summary()['mean']:.2f}")
     dg.export(best, out / "best.pt")
-    net = dg.load_pt(out / "best.pt")
+    net = dg.PolicyNet.from_state_dict(torch.load(out / "best.pt", weights_only=True))  # tensors only: no code runs
     print(f"{out / 'best.pt'} holds a {type(net).__name__} with {sum(p.numel() for p in net.parameters()):,} weights")
 
     # 3. Ask/tell in one's own loop: the GA's selection and mutation, one's own fitness (here: weights near 0.1).

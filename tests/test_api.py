@@ -58,7 +58,7 @@ def test_load_inspect_decode_export_evaluate(tmp_path, noise_cache):
     import torch
 
     with torch.no_grad():
-        out = dg.load_pt(tmp_path / "best.pt")(torch.as_tensor(obs))
+        out = dg.PolicyNet.from_state_dict(torch.load(tmp_path / "best.pt", weights_only=True))(torch.as_tensor(obs))
     assert out.shape == (1, gf.arch.n_outputs)
 
 

@@ -112,7 +112,8 @@ def test_pt_is_a_tensor_only_state_dict_for_policy_net(recorded, noise_cache, tm
     with torch.no_grad():
         out = module(torch.as_tensor(obs)).numpy()
     _close(out, ref)
-    assert np.array_equal(netexport.load_pt(path).act(torch.as_tensor(obs)).numpy(), ref.argmax(-1))
+    rebuilt = netexport.PolicyNet.from_state_dict(state)  # the architecture travels in the file too
+    assert np.array_equal(rebuilt.act(torch.as_tensor(obs)).numpy(), ref.argmax(-1))
 
 
 def test_obs_normalisation_travels_with_the_export(tmp_path):
@@ -130,7 +131,8 @@ def test_obs_normalisation_travels_with_the_export(tmp_path):
     netexport.save_pt(tmp_path / "n.pt", net)
     netexport.save_onnx(tmp_path / "n.onnx", net)
     with torch.no_grad():
-        np.testing.assert_allclose(netexport.load_pt(tmp_path / "n.pt")(torch.as_tensor(obs)).numpy(), ref, atol=1e-5)
+        pt = netexport.PolicyNet.from_state_dict(torch.load(tmp_path / "n.pt", weights_only=True))
+        np.testing.assert_allclose(pt(torch.as_tensor(obs)).numpy(), ref, atol=1e-5)
     (out,) = onnxruntime.InferenceSession(str(tmp_path / "n.onnx")).run(None, {"obs": obs})
     np.testing.assert_allclose(out, ref, rtol=0, atol=1e-5)
 

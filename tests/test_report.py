@@ -128,7 +128,7 @@ def test_plot_writes_png_and_svg(invoke, two_games, tmp_path):
     out = tmp_path / "curves.png"
     r = invoke("plot", *two_games, "-o", out, "--svg", "--title", "two games")
     assert r.exit_code == 0, r.output
-    assert "2 games, 2 algorithms, 11 runs" in r.output
+    assert "2 games, 2 groups, 11 runs" in r.output
     img = np.asarray(Image.open(out).convert("RGB"))
     assert img.shape[0] > 300 and img.shape[1] > 600
     assert len(np.unique(img.reshape(-1, 3), axis=0)) > 20  # lines, bands, text: not blank
@@ -158,9 +158,7 @@ def test_report_numbers_on_a_hand_made_case(two_games):
     assert tables.head_to_head_matrix(rep) == [["GA", None, 1], ["RS", 1, None]]
     fb, sk = rep.ranksums
     assert (fb.algo_a, fb.algo_b, fb.n_a, fb.n_b) == ("ga", "rs", 3, 3)
-    assert fb.p_value == ranksums([10.0, 20.0, 30.0], [1.0, 2.0, 3.0]).pvalue
-    assert sk.p_value == ranksums([-5000.0, -6000.0], [-4000.0, -3000.0, -3500.0]).pvalue
-    assert sk.statistic < 0 < fb.statistic
+    assert not fb.testable and not sk.testable and fb.p_value is None and sk.statistic is None  # < 5 runs a side
     sources = {s.run.folder.name: s.source for s in rep.scores}
     assert sources["fb-ga-0"] == "eval.json" and sources["fb-ga-1"] == "test.json" and sources["fb-ga-2"] == "log"
 
@@ -190,7 +188,7 @@ def test_report_markdown_is_github_tables(invoke, two_games):
     assert "log best_score" in {row[4] for row in per_run[1:]}
     assert medians[1] == ["Frostbite", "20.0 (n=3)", "2.0 (n=3)"]
     assert h2h[1] == ["GA", "", "1/2"]
-    assert tests[1][1] == "GA vs RS"
+    assert tests[1][1] == "GA vs RS" and tests[1][4] == "not testable (< 5 runs a side)"
 
 
 def test_report_text_and_json(invoke, two_games):
@@ -270,6 +268,7 @@ def test_bad_inputs_give_one_line(invoke, tmp_path):
     empty = make_run(tmp_path, "empty")
     (empty / "log.jsonl").write_text("")
     assert_one_error_line(invoke("plot", not_run, "-o", tmp_path / "c.png"), "not a run folder", "config.json")
+    assert_one_error_line(invoke("plot", not_run, empty, "-o", tmp_path / "c.png"), "none of the 2 folders")
     assert_one_error_line(invoke("report", empty), "no generation yet")
     assert_one_error_line(invoke("plot", good, "-o", tmp_path / "c.pdf"), ".pdf", ".png or .svg")
     assert_one_error_line(invoke("plot", good, "-o", tmp_path / "no" / "such" / "c.png"), "cannot write")
@@ -316,3 +315,64 @@ def test_a_real_tiny_training_run_reports_and_plots(tmp_path, noise_cache, invok
     doc = json.loads(r.output)
     assert [(x["algo"], x["source"]) for x in doc["runs"]] == [("ga", "log"), ("rs", "log")]
     assert invoke("plot", *folders, "-o", tmp_path / "c.png").exit_code == 0
+
+
+def test_rank_sum_with_five_runs_a_side_gives_the_p_value(tmp_path):
+    ga = [make_run(tmp_path, f"ga-{s}", seed=s, eval_mean=10.0 + s) for s in range(5)]
+    rs = [make_run(tmp_path, f"rs-{s}", algo="rs", seed=s, eval_mean=float(s)) for s in range(5)]
+    (t,) = tables.build_report(load_runs(ga + rs)).ranksums
+    assert t.testable and t.p_value == ranksums([10.0, 11, 12, 13, 14], [0.0, 1, 2, 3, 4]).pvalue and t.statistic > 0
+
+
+def _with_config(folder, **changes):
+    doc = json.loads((folder / "config.json").read_text())
+    doc["config"].update(changes)
+    (folder / "config.json").write_text(json.dumps(doc))
+    return folder
+
+
+def test_runs_of_different_configurations_are_not_pooled(invoke, tmp_path):
+    small = [_with_config(make_run(tmp_path, f"small-{s}", seed=s, eval_mean=1.0), population=4) for s in range(2)]
+    big = [_with_config(make_run(tmp_path, f"big-{s}", seed=s, eval_mean=9.0), population=64) for s in range(2)]
+    rep = tables.build_report(load_runs(small + big))
+    assert rep.algos == ["ga (population=4)", "ga (population=64)"]
+    assert [rep.labels[a] for a in rep.algos] == ["GA (population=4)", "GA (population=64)"]
+    assert rep.medians["ALE/Frostbite"] == {"ga (population=4)": 1.0, "ga (population=64)": 9.0}
+    lines = curves.build_lines(load_runs(small + big))
+    assert [(line.label, line.runs) for line in lines] == [("GA (population=4)", 2), ("GA (population=64)", 2)]
+    rep = tables.build_report(load_runs(small + big, labels=[("tiny", "*small-*"), ("large", "big-*")]))
+    assert [rep.labels[a] for a in rep.algos] == ["large", "tiny"]
+    r = invoke("report", *small, *big, "--markdown", "--label", "tiny=*small-*")
+    assert r.exit_code == 0, r.output
+    assert parse_markdown_tables(r.output)[1][0] == ["game", "GA", "tiny"]  # the rest is one configuration
+
+
+def test_plot_and_report_skip_what_is_not_a_finished_run_with_one_warning(invoke, two_games, tmp_path):
+    junk = tmp_path / "junk"
+    junk.mkdir()
+    empty = make_run(tmp_path, "empty")
+    (empty / "log.jsonl").write_text("")
+    for args in (("report", "--json"), ("plot", "-o", tmp_path / "c.png")):
+        r = invoke(*args[:1], *two_games, junk, empty, *args[1:])
+        assert r.exit_code == 0, r.output
+        warnings = r.stderr.splitlines()
+        assert len(warnings) == 2 and all(w.startswith("deepga: warning: skipping ") for w in warnings)
+        assert str(junk) in warnings[0] and "no generation yet" in warnings[1]
+    assert len(json.loads(invoke("report", *two_games, junk, "--json").stdout)["runs"]) == 11
+
+
+def test_runs_lists_state_progress_and_best(invoke, tmp_path):
+    root = tmp_path / "runs"
+    make_run(root, "done", elite_scores=(1.0, 5.0))  # 2 x 10,000 frames of a 10^6 budget: stopped
+    _with_config(make_run(root, "limited", elite_scores=(1.0, 2.0, 3.0)), generations=3)
+    _with_config(make_run(root, "spent", elite_scores=(1.0,), frames_per_generation=10**6), frames=10**6)
+    empty = make_run(root, "empty")
+    (empty / "log.jsonl").write_text("")
+    (root / "not-a-run").mkdir()
+    r = invoke("runs", root, "--json")
+    assert r.exit_code == 0, r.output
+    got = {Path(d["folder"]).name: (d["state"], d["generation"], d["best_score"]) for d in json.loads(r.output)}
+    assert got == {"done": ("stopped", 2, 5.0), "limited": ("finished", 3, 3.0), "spent": ("finished", 1, 1.0),
+                   "empty": ("empty", 0, None)}
+    r = invoke("runs", root)
+    assert r.exit_code == 0 and "4 runs under" in r.output and "finished" in r.output

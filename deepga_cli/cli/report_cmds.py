@@ -8,8 +8,8 @@ import click
 
 from deepga_cli.cli.common import console, print_json
 from deepga_cli.errors import ConfigError
-from deepga_cli.reporting import curves, maze_plot, tables
-from deepga_cli.reporting.runs import METRICS, algo_label, game_name, load_runs
+from deepga_cli.reporting import curves, listing, maze_plot, tables
+from deepga_cli.reporting.runs import METRICS, game_name, load_runs
 
 _RUNS = click.argument("runs", nargs=-1, required=True,
                        type=click.Path(exists=True, file_okay=False, path_type=Path))
@@ -22,6 +22,31 @@ def _figure_path(ctx, param, value):
     except ConfigError as e:
         raise click.BadParameter(str(e)) from None
     return value
+
+
+def _labels(ctx, param, value):
+    """--label NAME=GLOB, repeatable: (name, glob) pairs."""
+    out = []
+    for item in value:
+        name, sep, pattern = item.partition("=")
+        if not sep or not name or not pattern:
+            raise click.BadParameter(f"{item!r} is not NAME=GLOB (example: --label 'GA small=runs/small-*')")
+        out.append((name, pattern))
+    return tuple(out)
+
+
+_LABEL = click.option("--label", "labels", multiple=True, callback=_labels, metavar="NAME=GLOB",
+                      help="Pool the runs whose folder matches GLOB under NAME (repeatable)"
+                           " [default: runs pool by algorithm and configuration, seed aside].")
+
+
+def _load(runs, labels):
+    """The run folders with a finished generation; one warning line on stderr per folder skipped."""
+    skipped = []
+    data = load_runs(runs, skipped, labels)
+    for folder, why in skipped:
+        click.echo(f"deepga: warning: skipping {folder}: {why}", err=True)
+    return data
 
 
 def _output(default: str):
@@ -38,21 +63,22 @@ def _output(default: str):
               help="Log field on the y-axis: the current elite's re-evaluation mean, the best elite so far's,"
                    " or the generation's best training score.")
 @click.option("--title", default=None, help="Figure title [default: what the lines and bands are].")
-def plot_cmd(runs, output, svg, metric, title):
+@_LABEL
+def plot_cmd(runs, output, svg, metric, title, labels):
     """Learning curves of RUNS (run folders): median over runs and 95% bootstrap band, one panel per game.
 
     Each run is held step-wise on a common grid of game frames (a run's value
     at frame f is its elite after the last generation finished by f).
     """
-    data = load_runs(runs)
+    data = _load(runs, labels)
     fig = curves.curves_figure(data, metric=metric, title=title)
     written = [curves.save_figure(fig, output)]
     if svg and output.suffix.lower() != ".svg":
         written.append(curves.save_figure(fig, output.with_suffix(".svg")))
     games = len({r.env_id for r in data})
-    algos = len({r.algo for r in data})
+    groups = len({r.key for r in data})
     console().print(f"wrote {' and '.join(map(str, written))}: {games} game{'s' * (games != 1)}, "
-                    f"{algos} algorithm{'s' * (algos != 1)}, {len(data)} run{'s' * (len(data) != 1)}")
+                    f"{groups} group{'s' * (groups != 1)}, {len(data)} run{'s' * (len(data) != 1)}")
 
 
 def _num(x: float) -> str:
@@ -62,7 +88,7 @@ def _num(x: float) -> str:
 def _sections(report: tables.Report) -> list[tuple[str, str, list[str], list[list[str]]]]:
     """The report's tables as (title, caption, headers, rows of strings), for any renderer."""
     out = []
-    rows = [[s.run.game, algo_label(s.run.algo), str(s.run.seed), _num(s.score), tables.score_label(s),
+    rows = [[s.run.game, s.run.label, str(s.run.seed), _num(s.score), tables.score_label(s),
              str(s.run.folder)] for s in report.scores]
     out.append(("Final score per run", "eval.json or test.json: mean test score of the genome it names; "
                 "log best_score: the best elite's re-evaluation mean during training (no test episodes)",
@@ -75,18 +101,21 @@ def _sections(report: tables.Report) -> list[tuple[str, str, list[str], list[lis
             row.append("-" if m is None else f"{_num(m)} (n={report.counts[g][a]})")
         rows.append(row)
     out.append(("Median final score", "median over runs of the per-run final scores",
-                ["game"] + [algo_label(a) for a in report.algos], rows))
+                ["game"] + [report.labels[a] for a in report.algos], rows))
     if len(report.algos) > 1:
         rows = [[row[0]] + ["" if c is None else f"{c}/{report.compared[(col, row_algo)]}"
                             for c, col in zip(row[1:], report.algos)]
                 for row, row_algo in zip(tables.head_to_head_matrix(report), report.algos)]
         out.append(("Head-to-head", "games on which the column's algorithm has a higher median than the row's"
-                    " / games both ran (the paper's convention)", [""] + [algo_label(a) for a in report.algos], rows))
+                    " / games both ran (the paper's convention)", [""] + [report.labels[a] for a in report.algos], rows))
     if report.ranksums:
-        rows = [[game_name(r.env_id), f"{algo_label(r.algo_a)} vs {algo_label(r.algo_b)}", f"{r.n_a} vs {r.n_b}",
-                 f"{r.statistic:.3f}", f"{r.p_value:.3g}", "*" if r.p_value < 0.05 else ""] for r in report.ranksums]
+        rows = [[game_name(r.env_id), f"{report.labels[r.algo_a]} vs {report.labels[r.algo_b]}", f"{r.n_a} vs {r.n_b}"]
+                + ([f"{r.statistic:.3f}", f"{r.p_value:.3g}", "*" if r.p_value < 0.05 else ""] if r.testable
+                   else ["-", f"not testable (< {tables.MIN_TEST_RUNS} runs a side)", ""])
+                for r in report.ranksums]
         out.append(("Wilcoxon rank-sum tests", "two-sided, on per-run final scores (scipy.stats.ranksums);"
-                    " statistic > 0: the first algorithm ranks higher; * p < 0.05",
+                    " statistic > 0: the first algorithm ranks higher; * p < 0.05; no p-value with fewer than"
+                    f" {tables.MIN_TEST_RUNS} runs a side",
                     ["game", "comparison", "runs", "statistic", "p-value", ""], rows))
     return out
 
@@ -107,7 +136,8 @@ def _markdown(sections) -> str:
 @_RUNS
 @click.option("--markdown", is_flag=True, help="Print GitHub-flavoured Markdown tables.")
 @click.option("--json", "as_json", is_flag=True, help="Print a machine-readable report.")
-def report_cmd(runs, markdown, as_json):
+@_LABEL
+def report_cmd(runs, markdown, as_json, labels):
     """The paper's tables from RUNS (run folders): final scores, medians, head-to-head, rank-sum tests.
 
     A run's final score is the mean in its eval.json (`deepga eval RUN/best.dga
@@ -115,7 +145,7 @@ def report_cmd(runs, markdown, as_json):
     """
     if markdown and as_json:
         raise click.UsageError("--markdown and --json exclude each other; choose one")
-    report = tables.build_report(load_runs(runs))
+    report = tables.build_report(_load(runs, labels))
     if as_json:
         print_json(report.to_json())
         return
@@ -147,4 +177,34 @@ def plot_maze_cmd(run, output, generation):
     console().print(f"wrote {output}: generation {g} of {run}")
 
 
-COMMANDS = [plot_cmd, report_cmd, plot_maze_cmd]
+@click.command("runs")
+@click.argument("folder", type=click.Path(file_okay=False, path_type=Path), default="runs")
+@click.option("--json", "as_json", is_flag=True, help="Print machine-readable JSON.")
+def runs_cmd(folder, as_json):
+    """List the run folders under FOLDER [default: runs]: env, algorithm, generation, frames, best score, state.
+
+    State: finished (budget spent), stopped (budget left: interrupted or still
+    running; `deepga resume` continues it) or empty (no finished generation).
+    """
+    found = listing.find_runs(folder)
+    if as_json:
+        print_json([r.to_json() for r in found])
+        return
+    con = console()
+    if not found:
+        con.print(f"no run folders under {folder}")
+        return
+    from rich.table import Table
+
+    t = Table(title=f"{len(found)} run{'s' * (len(found) != 1)} under {folder}", title_justify="left")
+    for h, justify in (("run", "left"), ("env", "left"), ("algo", "left"), ("seed", "right"), ("gen", "right"),
+                       ("frames", "right"), ("best score", "right"), ("state", "left")):
+        t.add_column(h, justify=justify, overflow="fold")
+    for r in found:
+        best = "-" if r.best_score is None else f"{r.best_score:,.1f}"
+        budget = f"{r.frames:,}" + ("" if r.budget_frames is None else f" / {r.budget_frames:,}")
+        t.add_row(str(r.folder), r.env, r.algo, str(r.seed), str(r.generation), budget, best, r.state)
+    con.print(t)
+
+
+COMMANDS = [plot_cmd, report_cmd, plot_maze_cmd, runs_cmd]

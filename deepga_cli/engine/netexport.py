@@ -13,8 +13,9 @@ deepga's.
 
 Its state_dict holds tensors only, the architecture included as a uint8
 tensor of its JSON (``arch_json``), so a ``.pt`` file loads with
-``torch.load(path, weights_only=True)`` and rebuilds with
-`PolicyNet.from_state_dict`.  The ONNX file is that module exported at
+``torch.load`` and ``weights_only=True`` and rebuilds with
+`PolicyNet.from_state_dict` (deepga itself never unpickles anything: the
+loading is the user's own ``torch.load`` call).  The ONNX file is that module exported at
 `ONNX_OPSET` with a dynamic batch: input ``obs`` (B, *input_shape) in the
 environment's dtype, outputs ``outputs`` (B, n_outputs) float32 and, for a
 discrete action set, ``action`` (B,) int64; deepga's export attributes
@@ -51,8 +52,7 @@ class PolicyNet(nn.Module):
             stores a mean and std: MuJoCo runs with --obs-norm-policies).
 
     Example:
-        >>> sd = torch.load("net.pt", weights_only=True)
-        >>> net = PolicyNet.from_state_dict(sd)
+        >>> net = PolicyNet.from_state_dict(state)  # state: net.pt read by torch.load with weights_only=True
         >>> actions = net.act(torch.as_tensor(frames))  # frames: uint8 (B, 84, 84, 4)
     """
 
@@ -115,11 +115,6 @@ def save_pt(path, net: PolicyNet) -> None:
     buf = io.BytesIO()
     torch.save({k: v.detach().clone() for k, v in net.state_dict().items()}, buf)
     write_atomic(Path(path), buf.getvalue())
-
-
-def load_pt(path) -> PolicyNet:
-    """A `.pt` file `deepga decode` wrote, as a `PolicyNet` (read with ``weights_only=True``: no code runs)."""
-    return PolicyNet.from_state_dict(torch.load(path, map_location="cpu", weights_only=True))
 
 
 class _Exported(nn.Module):

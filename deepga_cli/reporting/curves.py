@@ -25,7 +25,7 @@ import numpy as np
 
 from deepga_cli.errors import ConfigError, DeepgaError, DependencyMissingError
 from deepga_cli.genome.atomic import write_atomic
-from deepga_cli.reporting.runs import RunData, algo_label, algo_sort_key, curve, game_name
+from deepga_cli.reporting.runs import RunData, curve, game_name, group_sort_key
 
 GRID_POINTS = 200  # points of the common frame grid per line: smooth at figure width, cheap to bootstrap
 BOOTSTRAP_RESAMPLES = 10_000  # as `deepga eval`'s confidence interval of the median
@@ -43,12 +43,14 @@ class Line:
     """One algorithm's curve on one game: grid, median and band over its runs."""
 
     env_id: str
-    algo: str
+    algo: str  # the group's algorithm
     runs: int
     frames: np.ndarray  # (G,) grid of game frames
     median: np.ndarray  # (G,) median over the runs at each point
     low: np.ndarray  # (G,) band; NaN with fewer than 2 runs
     high: np.ndarray
+    label: str = ""  # the group's name ("GA", "GA (population=24)", a --label)
+    group: str = ""  # the group's key (runs.RunData.key)
 
 
 def step_values(frames: np.ndarray, values: np.ndarray, grid: np.ndarray) -> np.ndarray:
@@ -94,15 +96,18 @@ def median_band(values: np.ndarray, confidence: float = 0.95, n_resamples: int =
 def build_lines(runs: list[RunData], metric: str = "elite_score", points: int = GRID_POINTS) -> list[Line]:
     """One `Line` per (game, algorithm), games and algorithms in display order."""
     groups: dict[tuple[str, str], list] = {}
+    first: dict[str, RunData] = {}
     for run in runs:
-        groups.setdefault((run.env_id, run.algo), []).append(curve(run, metric))
+        groups.setdefault((run.env_id, run.key), []).append(curve(run, metric))
+        first.setdefault(run.key, run)
     lines = []
-    for (env_id, algo), curves in sorted(groups.items(), key=lambda kv: (game_name(kv[0][0]), algo_sort_key(kv[0][1]))):
+    for (env_id, key), curves in sorted(groups.items(), key=lambda kv: (game_name(kv[0][0]), group_sort_key(first[kv[0][1]]))):
         lo = max(f[0] for f, _ in curves)
         hi = max(f[-1] for f, _ in curves)
         grid = np.linspace(lo, hi, points) if hi > lo else np.array([lo])
         matrix = np.stack([step_values(f, v, grid) for f, v in curves])
-        lines.append(Line(env_id, algo, len(curves), grid, *median_band(matrix)))
+        lines.append(Line(env_id, first[key].algo, len(curves), grid, *median_band(matrix), label=first[key].label,
+                          group=key))
     return lines
 
 
@@ -141,8 +146,8 @@ def curves_figure(runs: list[RunData], metric: str = "elite_score", title: str |
     spare: dict = {}
     for ax, env_id in zip(axes.flat, games):
         for line in (x for x in lines if x.env_id == env_id):
-            color = _color(line.algo, spare)
-            label = f"{algo_label(line.algo)} ({line.runs} {'run' if line.runs == 1 else 'runs'})"
+            color = _color(line.group, spare)
+            label = f"{line.label} ({line.runs} {'run' if line.runs == 1 else 'runs'})"
             style = "o" if len(line.frames) == 1 else "-"  # one point in time: every run has one generation
             ax.plot(line.frames, line.median, style, color=color, lw=1.6, label=label)
             if np.any(~np.isnan(line.low)):

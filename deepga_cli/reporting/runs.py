@@ -10,6 +10,8 @@ behaviour characteristic (the Hard Maze).  This module only reads.
 
 from __future__ import annotations
 
+import dataclasses
+import fnmatch
 import json
 import re
 from dataclasses import dataclass
@@ -38,14 +40,21 @@ class RunData:
     seed: int
     config: dict  # the TrainConfig JSON as written
     log: tuple  # one dict per generation, in order
+    group: str = ""  # the runs it is pooled with (`group_runs`): its algorithm, or algorithm and differing options
+    group_label: str = ""  # how reports name that group: "GA", "GA (population=24)", or a --label
 
     @property
     def game(self) -> str:
         return game_name(self.env_id)
 
     @property
+    def key(self) -> str:
+        """The group it is pooled in (its algorithm when not grouped)."""
+        return self.group or self.algo
+
+    @property
     def label(self) -> str:
-        return algo_label(self.algo)
+        return self.group_label or algo_label(self.algo)
 
 
 def game_name(env_id: str) -> str:
@@ -122,8 +131,14 @@ def load_run(folder) -> RunData:
     return RunData(folder, env_id, algo, seed, config, tuple(log))
 
 
-def load_runs(folders) -> list[RunData]:
-    """Read several run folders; a folder given twice is an error (it would count twice)."""
+def load_runs(folders, skipped: list | None = None, labels=()) -> list[RunData]:
+    """Read several run folders, grouped by configuration (`group_runs`); a folder given twice is an error.
+
+    Args:
+        skipped: if given, a folder that is not a run with a finished generation is left out and
+            ``(folder, reason)`` appended here, instead of raising RunFolderError.
+        labels: ``(name, glob)`` pairs: runs whose folder matches the glob form the group `name`.
+    """
     seen = {}
     runs = []
     for folder in folders:
@@ -132,10 +147,72 @@ def load_runs(folders) -> list[RunData]:
             raise ConfigError(f"run folder {folder} is given twice (also as {seen[key]}); it would count twice:"
                               " give each run once")
         seen[key] = folder
-        runs.append(load_run(folder))
+        try:
+            runs.append(load_run(folder))
+        except RunFolderError as e:
+            if skipped is None:
+                raise
+            skipped.append((Path(folder), str(e)))
+    if not runs and skipped:
+        if len(skipped) == 1:
+            raise RunFolderError(skipped[0][1])
+        raise RunFolderError(f"none of the {len(skipped)} folders holds a run with a finished generation"
+                             f" ({skipped[0][0]}: {skipped[0][1]})")
     if not runs:
         raise ConfigError("no run folders given; name at least one, e.g. `runs/*`")
-    return runs
+    return group_runs(runs, labels)
+
+
+# Config fields that do not make a different configuration: the seed (runs of one config differ by it), and the
+# env (each game is its own panel and table row already).
+GROUP_IGNORED = ("seed", "env")
+
+
+def _value(v) -> str:
+    return json.dumps(v, sort_keys=True) if isinstance(v, (list, dict)) else str(v)
+
+
+def group_runs(runs: list[RunData], labels=()) -> list[RunData]:
+    """Each run with its group: runs of one algorithm and one configuration (seed and env aside) pool together.
+
+    An algorithm whose runs all share one configuration is one group named by the algorithm ("GA"); otherwise
+    each configuration is its own group named by the options that differ ("GA (population=24, sigma=0.01)").
+    `labels` ``(name, glob)`` put the runs whose folder (path or name) matches the glob in the group `name` first.
+    """
+    def labelled(run: RunData) -> str | None:
+        for name, pattern in labels:
+            if fnmatch.fnmatch(str(run.folder), pattern) or fnmatch.fnmatch(run.folder.name, pattern):
+                return name
+        return None
+
+    configs: dict[str, dict[str, dict]] = {}  # algo -> config key -> config
+    for run in runs:
+        if labelled(run) is None:
+            c = {k: v for k, v in run.config.items() if k not in GROUP_IGNORED}
+            configs.setdefault(run.algo, {})[json.dumps(c, sort_keys=True)] = c
+    out = []
+    for run in runs:
+        name = labelled(run)
+        if name is not None:
+            out.append(dataclasses.replace(run, group=f"label:{name}", group_label=name))
+            continue
+        variants = configs[run.algo]
+        if len(variants) == 1:
+            out.append(dataclasses.replace(run, group=run.algo, group_label=algo_label(run.algo)))
+            continue
+        mine = {k: v for k, v in run.config.items() if k not in GROUP_IGNORED}
+        keys = sorted({k for c in variants.values() for k in c})
+        differing = [k for k in keys if len({_value(c.get(k)) for c in variants.values()}) > 1]
+        text = ", ".join(f"{k}={_value(mine.get(k))}" for k in differing)
+        out.append(dataclasses.replace(run, group=f"{run.algo} ({text})", group_label=f"{algo_label(run.algo)} ({text})"))
+    return out
+
+
+def group_sort_key(run: RunData):
+    """Groups in the paper's algorithm order, then by name (--label groups after the algorithms)."""
+    if run.key.startswith("label:"):
+        return (1, (0, ""), run.key)
+    return (0, algo_sort_key(run.algo), run.key)
 
 
 def curve(run: RunData, metric: str = "elite_score") -> tuple[np.ndarray, np.ndarray]:

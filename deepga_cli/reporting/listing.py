@@ -1,0 +1,92 @@
+"""`deepga runs`: the run folders under a folder, each with its env, algorithm, progress and state.
+
+A run folder is one holding a ``config.json`` that `deepga train` wrote.  Its
+state: *finished* (the frame budget or generation limit is spent), *stopped*
+(generations done, budget left: interrupted, or still running), or *empty*
+(no finished generation yet).  Only complete log lines count.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass
+from pathlib import Path
+
+from deepga_cli.errors import ConfigError
+
+SKIP_DIRS = ("behaviors", "tensorboard", "wandb")  # what a run folder holds besides its files
+
+
+@dataclass(frozen=True)
+class RunStatus:
+    """One run folder at a glance."""
+
+    folder: Path
+    env: str
+    algo: str
+    seed: int | None
+    generation: int  # finished generations
+    frames: int  # game frames spent
+    budget_frames: int | None
+    best_score: float | None  # the best elite's re-evaluation mean so far
+    state: str  # "finished", "stopped" or "empty"
+
+    def to_json(self) -> dict:
+        return {"folder": str(self.folder), "env": self.env, "algo": self.algo, "seed": self.seed,
+                "generation": self.generation, "frames": self.frames, "budget_frames": self.budget_frames,
+                "best_score": self.best_score, "state": self.state}
+
+
+def _last_record(log: Path) -> dict | None:
+    last = None
+    if log.is_file():
+        for line in log.read_text().splitlines():
+            try:
+                rec = json.loads(line)
+            except ValueError:
+                break  # a line cut short: what follows is not trusted
+            if isinstance(rec, dict) and "generation" in rec:
+                last = rec
+    return last
+
+
+def run_status(folder) -> RunStatus | None:
+    """The folder's state, or None when it holds no run config.json."""
+    folder = Path(folder)
+    try:
+        doc = json.loads((folder / "config.json").read_text())
+        config = doc["config"]
+        env = str(doc.get("env", {}).get("id") or config["env"])
+    except (OSError, ValueError, KeyError, TypeError, AttributeError):
+        return None
+    last = _last_record(folder / "log.jsonl")
+    generation = int(last["generation"]) if last else 0
+    frames = int(last.get("frames", 0)) if last else 0
+    budget, limit = config.get("frames"), config.get("generations")
+    if not last:
+        state = "empty"
+    elif (budget is not None and frames >= budget) or (limit is not None and generation >= limit):
+        state = "finished"
+    else:
+        state = "stopped"
+    best = last.get("best_score") if last else None
+    return RunStatus(folder, env, str(config.get("algo", "?")), config.get("seed"), generation, frames, budget,
+                     None if best is None else float(best), state)
+
+
+def find_runs(root) -> list[RunStatus]:
+    """`root` itself if it is a run folder, else every run folder below it, in path order."""
+    root = Path(root)
+    if not root.is_dir():
+        raise ConfigError(f"{root} is not a folder; give the folder that holds run folders (default: runs)")
+    own = run_status(root)
+    if own is not None:
+        return [own]
+    found = []
+    for config in sorted(root.rglob("config.json")):
+        if any(part in SKIP_DIRS for part in config.relative_to(root).parts[:-1]):
+            continue
+        status = run_status(config.parent)
+        if status is not None:
+            found.append(status)
+    return found
