@@ -376,3 +376,13 @@ def test_runs_lists_state_progress_and_best(invoke, tmp_path):
                    "empty": ("empty", 0, None)}
     r = invoke("runs", root)
     assert r.exit_code == 0 and "4 runs under" in r.output and "finished" in r.output
+
+
+def test_maze_picture_has_coordinate_ticks_and_names_the_image_maze(tmp_path):
+    run = make_maze_run(tmp_path)
+    ax = maze_plot.maze_figure(run)[0].axes[0]
+    assert ax.get_title().startswith("Hard Maze,") and len(ax.get_xticks()) > 2 and ax.get_xlabel()
+    doc = json.loads((run / "config.json").read_text())
+    doc["env"]["id"] = "deepga/ImageHardMaze-v0"
+    (run / "config.json").write_text(json.dumps(doc))
+    assert maze_plot.maze_figure(run)[0].axes[0].get_title().startswith("Image Hard Maze,")

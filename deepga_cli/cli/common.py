@@ -54,5 +54,10 @@ def open_table(identity, cache_dir, noise_file, con):
     return noise_mod.open_for(identity, cache_dir, noise_file, progress=build_progress(con))
 
 
+def plural(n: int, word: str) -> str:
+    """'1 episode', '2 episodes', '1,000 mutations'."""
+    return f"{n:,} {word}{'s' * (n != 1)}"
+
+
 def print_json(obj) -> None:
     click.echo(json.dumps(obj, indent=2, sort_keys=True))

@@ -10,8 +10,13 @@ import numpy as np
 from rich.console import Console
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
 
-from deepga_cli.cli.common import console, noise_options, open_table, print_json
+from deepga_cli.cli.common import console, noise_options, open_table, plural, print_json
+from deepga_cli.errors import ConfigError
 from deepga_cli.genome import dga
+
+
+# Exports `deepga eval` cannot play back (they hold no env record it checks), by suffix.
+NOT_PLAYABLE = {".npz": "a .npz export", ".onnx": "an ONNX export", ".pt": "a torch state_dict"}
 
 
 def median_ci95(scores, seed: int) -> tuple[float, float]:
@@ -75,6 +80,10 @@ def eval_cmd(genome, episodes, seed, max_frames, workers, slots, device, video, 
     con = console(as_json)
     if video is not None:
         record.check_target(video)  # before any playing: a bad path fails in a second, not after 200 episodes
+    if genome.suffix.lower() in NOT_PLAYABLE:
+        raise ConfigError(f"{genome}: deepga eval plays .dga genomes and the HDF5 files `deepga decode` writes, not"
+                          f" {NOT_PLAYABLE[genome.suffix.lower()]}; give the genome (.dga), or decode it with"
+                          f" `deepga decode GENOME.dga -o {genome.with_suffix('.h5').name}` and eval that")
     if ev.is_h5(genome):
         source, net = "h5", ev.load_net(genome)
         env, table, gf = net.env, None, None
@@ -110,7 +119,7 @@ def eval_cmd(genome, episodes, seed, max_frames, workers, slots, device, video, 
         print_json(s)
         return
     lo, hi = s["ci95_median"]
-    con.print(f"score over {s['episodes']} episodes: mean {s['mean']:.1f}, median {s['median']:.1f} "
+    con.print(f"score over {plural(s['episodes'], 'episode')}: mean {s['mean']:.1f}, median {s['median']:.1f} "
               f"(95% CI {lo:.1f} to {hi:.1f}), std {s['std']:.1f}, min {s['min']:.1f}, max {s['max']:.1f}; "
               f"{s['frames']:,} game frames")
     if rec is not None:

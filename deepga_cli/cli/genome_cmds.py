@@ -8,12 +8,13 @@ from pathlib import Path
 
 import click
 
-from deepga_cli.cli.common import build_progress, console, noise_options, open_table, print_json
+from deepga_cli.cli.common import build_progress, console, noise_options, open_table, plural, print_json
 from deepga_cli.engine import weight_formats
 from deepga_cli.genome import compact, dga, export
 from deepga_cli.genome.atomic import write_atomic
 from deepga_cli.genome.decode import decode
 from deepga_cli.genome.summary import genome_summary
+from deepga_cli.errors import NoiseTableError
 from deepga_cli.genome.noise import GENERATOR, PAPER_LENGTH, PAPER_SEED, NoiseSpec, NoiseTable, build, default_cache_dir
 
 GENOME_FILE = click.Path(exists=True, dir_okay=False, path_type=Path)
@@ -50,8 +51,7 @@ def decode_cmd(genome, output, fmt, cache_dir, noise_file, quiet):
         attrs = netexport.write_weights(output, gf, theta, hashlib.sha256(data).hexdigest(), fmt)
     else:
         attrs = export.export(output, gf, theta, hashlib.sha256(data).hexdigest(), fmt)
-    n = len(gf.genome)
-    con.print(f"decoded {genome} ({n} mutation{'s' * (n != 1)}, {theta.size:,} parameters) in {seconds:.2f} s")
+    con.print(f"decoded {genome} ({plural(len(gf.genome), 'mutation')}, {theta.size:,} parameters) in {seconds:.2f} s")
     how = f" opset {weight_formats.ONNX_OPSET}" if fmt == "onnx" else ""
     con.print(f"wrote {output} ({fmt}{how}); params_sha256 {attrs['params_sha256']}")
 
@@ -74,13 +74,13 @@ def info_cmd(genome, as_json):
     con.print(f"  env         {s['env']['id']} (profile {s['env']['profile']})")
     if s["kind"] == "genome":
         runs = ", ".join(f"{c} x {v:g}" for c, v in s["sigmas"]) or "none"
-        con.print(f"  genome      init {s['init_offset']:,}, {s['n_mutations']} mutations (sigma {runs})")
+        con.print(f"  genome      init {s['init_offset']:,}, {plural(s['n_mutations'], 'mutation')} (sigma {runs})")
         con.print(f"  identity    {s['genome_sha256']}")
         if s["derived"]:
             top = "none" if s["child_index_max"] is None else f"0..{s['child_index_max']:,}"
             con.print(f"  derived     offsets derived from child indices {top} (paper SI, smaller seeds)")
     else:
-        con.print(f"  population  {s['n_members']} members, up to {s['n_mutations_max']} mutations")
+        con.print(f"  population  {plural(s['n_members'], 'member')}, up to {plural(s['n_mutations_max'], 'mutation')}")
     if s["obs_norm"]:
         con.print("  obs norm    per-dimension mean and std stored")
     for k, v in sorted(s["meta"].items()):
@@ -122,7 +122,7 @@ def compress_cmd(genome, output, strip_meta, cache_dir, noise_file, as_json, qui
     how = "derived child indices" if s["derived"] else "bit-packed seeds"
     con.print(f"{genome}: {len(data):,} bytes ({s['input_ratio']:,.0f}x) -> {output}: {len(out):,} bytes"
               f" ({s['ratio']:,.0f}x against {weights:,} bytes of float32 weights, header included)")
-    con.print(f"  {len(gf.genome)} mutations as {how}; same params_sha256 {sha}")
+    con.print(f"  {plural(len(gf.genome), 'mutation')} as {how}; same params_sha256 {sha}")
 
 
 @click.group("noise")
@@ -133,7 +133,8 @@ def noise_group():
 def _spec_options(f):
     f = click.option("--length", type=click.IntRange(1, 2**32), default=PAPER_LENGTH, show_default=True,
                      help="Values in the table (a shorter table is a prefix of the paper's).")(f)
-    f = click.option("--seed", type=click.IntRange(0, 2**32 - 1), default=PAPER_SEED, show_default=True)(f)
+    f = click.option("--seed", type=click.IntRange(0, 2**32 - 1), default=PAPER_SEED, show_default=True,
+                     help="Seed of the table's generator, RandomState(seed).randn (the paper's: 123).")(f)
     f = click.option("--cache-dir", type=click.Path(file_okay=False, path_type=Path), envvar="DEEPGA_CACHE_DIR",
                      default=None, show_envvar=True, help="Cache folder [default: $XDG_CACHE_HOME/deepga].")(f)
     return f
@@ -141,6 +142,17 @@ def _spec_options(f):
 
 def _path(spec, cache_dir) -> Path:
     return Path(cache_dir or default_cache_dir()) / "noise" / spec.filename
+
+
+def _built(spec, cache_dir) -> NoiseTable:
+    """The cached table of `spec`; NoiseTableError naming the exact `noise build` command when it is not built."""
+    path = _path(spec, cache_dir)
+    if not path.exists():
+        opts = "".join(f" --{k} {v}" for k, v, d in (("length", spec.length, PAPER_LENGTH), ("seed", spec.seed, PAPER_SEED))
+                       if v != d)
+        opts += f" --cache-dir {cache_dir}" if cache_dir else ""
+        raise NoiseTableError(f"noise table {path} is not built; build it with `deepga noise build{opts}`")
+    return NoiseTable.open(spec, cache_dir, build_missing=False)
 
 
 @noise_group.command("build")
@@ -167,7 +179,7 @@ def noise_info(length, seed, cache_dir, as_json):
     """Print a cached table's identity and SHA-256 (checks size and probes)."""
     spec = NoiseSpec(GENERATOR, seed, length)
     path = _path(spec, cache_dir)
-    table = NoiseTable.open(spec, cache_dir, build_missing=False)
+    table = _built(spec, cache_dir)
     out = dict(table.identity.to_json(), path=str(path), bytes=len(table) * 4)
     if as_json:
         print_json(out)
@@ -179,13 +191,18 @@ def noise_info(length, seed, cache_dir, as_json):
 
 @noise_group.command("verify")
 @_spec_options
-def noise_verify(length, seed, cache_dir):
+@click.option("--json", "as_json", is_flag=True, help="Print machine-readable JSON.")
+def noise_verify(length, seed, cache_dir, as_json):
     """Re-hash a cached table fully and compare with its recorded SHA-256."""
     spec = NoiseSpec(GENERATOR, seed, length)
-    table = NoiseTable.open(spec, cache_dir, build_missing=False)
+    table = _built(spec, cache_dir)
     t0 = time.perf_counter()
     sha = table.verify()
-    console().print(f"{table.path}: OK, sha256 {sha} ({time.perf_counter() - t0:.1f} s)")
+    seconds = time.perf_counter() - t0
+    if as_json:
+        print_json({"path": str(table.path), "ok": True, "sha256": sha, "length": len(table), "seconds": round(seconds, 3)})
+        return
+    console().print(f"{table.path}: OK, sha256 {sha} ({seconds:.1f} s)")
 
 
 COMMANDS = [decode_cmd, info_cmd, compress_cmd, noise_group]

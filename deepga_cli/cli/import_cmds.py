@@ -14,7 +14,7 @@ from pathlib import Path
 import click
 
 from deepga_cli import __version__
-from deepga_cli.cli.common import build_progress, console, print_json
+from deepga_cli.cli.common import build_progress, console, plural, print_json
 from deepga_cli.envs import env_info, resolve_env
 from deepga_cli.genome import dga, published
 from deepga_cli.genome.genome import sigma_runs
@@ -55,7 +55,7 @@ def import_cmd(seeds, env_name, output, noise_length, cache_dir, as_json):
         print_json(summary)
         return
     runs = ", ".join(f"{c} x {s:g}" for c, s in summary["sigmas"]) or "none"
-    con.print(f"imported {seeds}: init {genome.init:,}, {len(genome)} mutations (sigma {runs})")
+    con.print(f"imported {seeds}: init {genome.init:,}, {plural(len(genome), 'mutation')} (sigma {runs})")
     con.print(f"  network {arch.name}, {arch.n_params:,} parameters for {info.n_outputs} actions of {spec.id}"
               f" (profile {published.PROFILE}); noise {table.identity.short()}")
     con.print(f"wrote {output} ({len(data):,} bytes); play it with `deepga eval {output}`")

@@ -14,6 +14,9 @@ import click
 from deepga_cli import __version__
 from deepga_cli.errors import DeepgaError
 
+# click >= 8.2 raises this for a group called without a command (older ones print the help themselves)
+NoArgsIsHelpError = getattr(click.exceptions, "NoArgsIsHelpError", ())
+
 
 class CliError(click.ClickException):
     """One printed line, `exit_code` from the library error."""
@@ -46,6 +49,9 @@ class DeepgaGroup(click.Group):
             return super().main(args, prog_name, complete_var, standalone_mode, **extra)
         try:
             rv = super().main(args, prog_name, complete_var, standalone_mode=False, **extra)
+        except NoArgsIsHelpError as e:  # `deepga` or `deepga noise` alone: the help, as asked, not an error
+            click.echo(e.ctx.get_help())
+            sys.exit(0)
         except click.UsageError as e:
             hint = f" (see '{e.ctx.command_path} --help')" if e.ctx is not None else ""
             click.echo(f"deepga: error: {e.format_message()}{hint}", err=True)

@@ -13,6 +13,13 @@ def record_line(r: dict, budget: int) -> str:
             f"  elite {r['elite_score']:>9.1f}  best elite {r['best_score']:>9.1f}")
 
 
+def elite_basis(c) -> str:
+    """What an elite's score is the mean of: its re-evaluation episodes, or (with none) its training episodes."""
+    if c.elite_episodes:
+        return "mean of its re-evaluation episodes"
+    return "its training episode's score" if c.episodes == 1 else "mean of its training episodes"
+
+
 class TrainDisplay:
     """Shows records as they come: a progress bar with ETA on a terminal, lines otherwise."""
 
@@ -63,5 +70,5 @@ class TrainDisplay:
             return
         self.out.print(
             f"done: {s.generation} generations, {self.run.frames_total:,} game frames, {self.run.wall_s:.0f} s; "
-            f"best elite {s.best_score:.1f} (generation {s.best_generation}, mean of its re-evaluation episodes)")
+            f"best elite {s.best_score:.1f} (generation {s.best_generation}, {elite_basis(self.run.config)})")
         self.out.print(f"  {folder / 'best.dga'}  (current elite: {folder / 'elite.dga'}, log: {folder / 'log.jsonl'})")

@@ -7,10 +7,10 @@ from pathlib import Path
 
 import click
 
-from deepga_cli.cli.common import build_progress, console
+from deepga_cli.cli.common import build_progress, console, plural
 from deepga_cli.cli.render import TrainDisplay
 from deepga_cli.cli.run_setup import LOG_KINDS, config_from_file, show_dry_run, undo_failed_start
-from deepga_cli.engine.config import ALGORITHMS, SEED_MODES, RunOptions
+from deepga_cli.engine.config import ALGORITHMS, SEED_MODES, RunOptions, TrainConfig
 from deepga_cli.engine.presets import PRESETS, TEST_EPISODES
 from deepga_cli.envs import FAMILIES
 from deepga_cli.errors import CheckpointWriteError
@@ -90,7 +90,27 @@ def _options(f):
     ]
     for o in reversed(opts):
         f = o(f)
+    for p in f.__click_params__:  # each config option's help ends with the paper's value and the presets changing it
+        if p.name in TrainConfig.__dataclass_fields__ and p.name not in ("env", "profile"):
+            p.help = f"{p.help} {paper_default(p.name)}"
     return f
+
+
+def paper_default(field: str) -> str:
+    """'[paper: 1,000; quickstart 24, hard-maze 100]': the field's value in the paper's Atari set-up (SI Table 2,
+    preset atari) and in each preset that changes it; '[default: 0]' where no preset does."""
+    def show(v):
+        if v in (None, ()):
+            return "none"
+        if field == "sigma_schedule":
+            return ",".join(f"{g}:{x:g}" for g, x in v)
+        return f"{v:,}" if isinstance(v, int) and not isinstance(v, bool) else str(v)
+
+    paper = getattr(TrainConfig(), field)
+    others = [f"{name} {show(getattr(c, field))}" for name, c in sorted(PRESETS.items()) if getattr(c, field) != paper]
+    if not others:
+        return f"[default: {show(paper)}]"
+    return f"[paper: {show(paper)}; {', '.join(others)}]"
 
 
 def _speed_options(f):
@@ -98,7 +118,8 @@ def _speed_options(f):
                      help="Evaluation processes (0: one per CPU; 1: in this process).")(f)
     f = click.option("--slots", type=click.IntRange(1, 1024), default=16, show_default=True,
                      help="Episodes each worker plays at once.")(f)
-    f = click.option("--device", type=click.Choice(["cpu", "cuda"]), default="cpu", show_default=True)(f)
+    f = click.option("--device", type=click.Choice(["cpu", "cuda"]), default="cpu", show_default=True,
+                     help="Where the forward passes run; environments always run on the CPU.")(f)
     f = click.option("--ray", "ray_address", default=None, metavar="ADDRESS",
                      help="Evaluate on the Ray cluster at ADDRESS ('auto' or HOST:PORT; pip install 'deepga[ray]');"
                           " --workers then counts actors, 0 = one per cluster CPU.")(f)
@@ -137,6 +158,8 @@ def train_cmd(preset, workers, slots, device, ray_address, quiet, cache_dir, log
 
     base = PRESETS[preset] if config_file is None else config_from_file(config_file, PRESETS[preset])
     changes = {k: v for k, v in values.items() if v is not None and (k != "sigma_schedule" or v)}
+    if "population" in changes and "elite_candidates" not in changes:  # the preset's C follows a smaller N
+        changes["elite_candidates"] = min(base.elite_candidates, changes["population"])
     config = base.replace(**changes)
     out = out or Path("runs") / f"{config.env.replace('/', '_')}-{config.algo}-seed{config.seed}"
     con = console(quiet)
@@ -173,7 +196,7 @@ def _test(run, episodes: int, con) -> None:
 
     best = dga.read_genome(run.folder / "best.dga")
     cap = test_max_frames(run.env_spec)
-    con.print(f"testing best.dga on {episodes} episodes ({START_PROTOCOL[run.env_spec.family]}, cap {cap:,} frames) ...")
+    con.print(f"testing best.dga on {plural(episodes, 'episode')} ({START_PROTOCOL[run.env_spec.family]}, cap {cap:,} frames) ...")
     s = evaluate(best, run.table, episodes, seed=0, max_frames=cap, workers=run.options.workers, slots=run.options.slots,
                  device=run.options.device).summary()
     s["genome"] = "best.dga"
@@ -183,7 +206,7 @@ def _test(run, episodes: int, con) -> None:
         raise CheckpointWriteError(f"cannot write {run.folder / 'test.json'}: {e.strerror or e};"
                                    " the run itself is complete; free space and rerun the test with deepga eval") from None
     con.print(f"[bold]best elite test score[/]: mean {s['mean']:.1f}, median {s['median']:.1f}, "
-              f"min {s['min']:.0f}, max {s['max']:.0f} over {s['episodes']} episodes"
+              f"min {s['min']:.0f}, max {s['max']:.0f} over {plural(s['episodes'], 'episode')}"
               f" (full protocol: deepga eval {run.folder / 'best.dga'} --episodes 200)")
 
 

@@ -40,6 +40,11 @@ def resolve_generation(folder, generation: int | None) -> tuple[int, list[int]]:
     return generation, have
 
 
+def maze_title(env_id: str) -> str:
+    """'Hard Maze' or 'Image Hard Maze', from the run's env id."""
+    return "Image Hard Maze" if "image" in env_id.lower() else "Hard Maze"
+
+
 def maze_figure(folder, generation: int | None = None):
     """The exploration figure of run `folder` at `generation` (default: the last recorded).
 
@@ -90,10 +95,11 @@ def maze_figure(folder, generation: int | None = None):
     ax.set_xlim(x0, x1)
     ax.set_ylim(y1, y0)  # inverted: the maze's y grows downward
     ax.set_aspect("equal")
-    ax.set_xticks([])
-    ax.set_yticks([])
+    ax.set_xlabel("x (maze units)")
+    ax.set_ylabel("y (maze units, down)")
+    ax.tick_params(labelsize="small")
     reached = int(np.sum(np.hypot(pop[:, 0] - gx, pop[:, 1] - gy) <= radius))
-    ax.set_title(f"Hard Maze, generation {g} of {have[-1]}: {run.label}, seed {run.seed}\n"
+    ax.set_title(f"{maze_title(run.env_id)}, generation {g} of {have[-1]}: {run.label}, seed {run.seed}\n"
                  f"{reached} of {len(pop)} offspring end within {radius:g} of the goal", fontsize="medium")
     ax.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize="small", frameon=False)
     fig.set_size_inches(9.0, 6.4)
