@@ -26,7 +26,7 @@ from deepga_cli.engine.evaluate import Net, Scores, decode_net, evaluate_net, lo
 from deepga_cli.engine.evaluate import evaluate as _evaluate_genome
 from deepga_cli.engine.evaluate import test_max_frames
 from deepga_cli.engine.evaluator import WorkerSetup, make_evaluator
-from deepga_cli.engine.loggers import LOG_KINDS, open_loggers
+from deepga_cli.engine.loggers import LOG_KINDS, for_run
 from deepga_cli.engine.netexport import PolicyNet, policy_net
 from deepga_cli.engine.presets import PRESETS
 from deepga_cli.engine.strategies import STRATEGIES, Outcome, Strategy, Task
@@ -136,8 +136,7 @@ def evaluate(genome, episodes: int = 200, seed: int = 0, max_frames: int | None 
 
 
 def _drive(run: _run.Run, on_generation: Callback | None, log) -> _run.Run:
-    doc = {"config": run.config.to_json(), "env": {"id": run.env_spec.id}, "run_id": run.run_id}
-    with open_loggers(log, run.folder, run.run_id, doc, run.frames_total) as loggers:
+    with for_run(log, run) as loggers:
         for record in _run.train(run):
             loggers.log(record)
             if on_generation is not None and on_generation(record) is False:

@@ -212,11 +212,10 @@ def _test(run, episodes: int, con) -> None:
 
 def _drive(run, con, quiet: bool, log_kinds=()) -> None:
     from deepga_cli.engine import run as run_mod
-    from deepga_cli.engine.loggers import open_loggers
+    from deepga_cli.engine.loggers import for_run
 
     display = TrainDisplay(con, run, quiet)
-    doc = {"config": run.config.to_json(), "env": {"id": run.env_spec.id}, "run_id": run.run_id}
-    with open_loggers(log_kinds, run.folder, run.run_id, doc, run.frames_total) as loggers, display:
+    with for_run(log_kinds, run) as loggers, display:
         for record in run_mod.train(run):
             display.update(record)
             loggers.log(record)

@@ -144,6 +144,12 @@ class Loggers:
         return False
 
 
+def for_run(kinds, run) -> Loggers:
+    """The sinks of `kinds` for a `Run` from `run.start`/`run.resume`: W&B gets its config.json as the config."""
+    config = json.loads((Path(run.folder) / "config.json").read_text()) if kinds else {}
+    return open_loggers(kinds, run.folder, run.run_id, config, run.frames_total)
+
+
 def open_loggers(kinds, folder, run_id: str = "", config: dict | None = None, resume_frames: int = 0) -> Loggers:
     """The sinks of `kinds` (subset of `LOG_KINDS`) for the run in `folder`.
 
