@@ -56,13 +56,14 @@ def test_tensorboard_scalars_are_the_log_fields_at_game_frames(tmp_path, noise_c
     assert [e.value for e in events] == pytest.approx([r["elite_score"] for r in log])
 
 
-def _wandb_history(path) -> list[dict]:
-    """The history rows of an offline W&B run file (a LevelDB-style log of protobuf Records, 32 KiB blocks)."""
+def _wandb_records(path) -> tuple[list[dict], dict]:
+    """The history rows and the run's config of an offline W&B run file (a LevelDB-style log of protobuf
+    Records in 32 KiB blocks; wandb >= 0.20 ships no Python reader)."""
     import struct
 
     from wandb.proto import wandb_internal_pb2 as pb
 
-    data, pos, part, rows = path.read_bytes(), 7, b"", []  # 7: the ":W&B" magic and version
+    data, pos, part, rows, config = path.read_bytes(), 7, b"", [], {}  # 7: the ":W&B" magic and version
     while pos + 7 <= len(data):
         left = 32768 - pos % 32768
         if left < 7:  # a block's tail too short for a record header is padding
@@ -74,10 +75,13 @@ def _wandb_history(path) -> list[dict]:
             rec = pb.Record()
             rec.ParseFromString(part)
             part = b""
-            if rec.WhichOneof("record_type") == "history":
+            kind = rec.WhichOneof("record_type")
+            if kind == "history":
                 row = {(i.key or "/".join(i.nested_key)): json.loads(i.value_json) for i in rec.history.item}
                 rows.append(dict(row, _step=rec.history.step.num))
-    return rows
+            elif kind == "run":
+                config = {u.key: json.loads(u.value_json) for u in rec.run.config.update}
+    return rows, config
 
 
 def test_wandb_offline_run_gets_the_metrics_at_game_frames(tmp_path, noise_cache, monkeypatch):
@@ -86,8 +90,9 @@ def test_wandb_offline_run_gets_the_metrics_at_game_frames(tmp_path, noise_cache
     monkeypatch.setenv("WANDB_SILENT", "true")
     folder = _train(tmp_path, noise_cache, "--log", "wandb")
     (run_file,) = (folder / "wandb").glob("offline-run-*/*.wandb")
-    rows = _wandb_history(run_file)
+    rows, config = _wandb_records(run_file)
     log = _log(folder)
+    assert config["config"] == json.loads((folder / "config.json").read_text())["config"]
     assert [r["_step"] for r in rows] == [r["frames"] for r in log]
     for row, rec in zip(rows, log):
         assert {k: row[k] for k in scalars(rec)} == pytest.approx(scalars(rec))
