@@ -22,7 +22,7 @@ import numpy as np
 
 from deepga_cli.engine import run as _run
 from deepga_cli.engine.config import RunOptions, TrainConfig
-from deepga_cli.engine.evaluate import Net, Scores, decode_net, evaluate_net, load_net
+from deepga_cli.engine.evaluate import Net, Scores, evaluate_net, load_net
 from deepga_cli.engine.evaluate import evaluate as _evaluate_genome
 from deepga_cli.engine.evaluate import test_max_frames
 from deepga_cli.engine.evaluator import WorkerSetup, make_evaluator
