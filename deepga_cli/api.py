@@ -26,7 +26,7 @@ from deepga_cli.engine.evaluate import Net, Scores, evaluate_net, load_net
 from deepga_cli.engine.evaluate import evaluate as _evaluate_genome
 from deepga_cli.engine.evaluate import test_max_frames
 from deepga_cli.engine.evaluator import WorkerSetup, make_evaluator
-from deepga_cli.engine.loggers import LOG_KINDS, for_run
+from deepga_cli.engine.loggers import LOG_KINDS, as_dict, for_run
 from deepga_cli.engine.netexport import PolicyNet, policy_net
 from deepga_cli.engine.presets import PRESETS
 from deepga_cli.engine.strategies import STRATEGIES, Outcome, Strategy, Task
@@ -139,7 +139,7 @@ def _drive(run: _run.Run, on_generation: Callback | None, log) -> _run.Run:
     with for_run(log, run) as loggers:
         for record in _run.train(run):
             loggers.log(record)
-            if on_generation is not None and on_generation(record) is False:
+            if on_generation is not None and on_generation(as_dict(record)) is False:  # a dict, as log.jsonl has it
                 break
     return run
 
