@@ -375,7 +375,9 @@ def test_runs_lists_state_progress_and_best(invoke, tmp_path):
     assert got == {"done": ("stopped", 2, 5.0), "limited": ("finished", 3, 3.0), "spent": ("finished", 1, 1.0),
                    "empty": ("empty", 0, None)}
     r = invoke("runs", root)
-    assert r.exit_code == 0 and "4 runs under" in r.output and "finished" in r.output
+    lines = r.output.splitlines()
+    assert r.exit_code == 0 and lines[0].split() == ["run", "env", "algo", "seed", "gen", "frames", "budget", "best", "state"]
+    assert len(lines) == 5 and lines[1].split()[-1] == "stopped" and lines[1].split()[0].endswith("done")
 
 
 def test_maze_picture_has_coordinate_ticks_and_names_the_image_maze(tmp_path):

@@ -190,21 +190,19 @@ def runs_cmd(folder, as_json):
     if as_json:
         print_json([r.to_json() for r in found])
         return
-    con = console()
     if not found:
-        con.print(f"no run folders under {folder}")
+        click.echo(f"no run folders under {folder}")
         return
-    from rich.table import Table
-
-    t = Table(title=f"{len(found)} run{'s' * (len(found) != 1)} under {folder}", title_justify="left")
-    for h, justify in (("run", "left"), ("env", "left"), ("algo", "left"), ("seed", "right"), ("gen", "right"),
-                       ("frames", "right"), ("best score", "right"), ("state", "left")):
-        t.add_column(h, justify=justify, overflow="fold")
+    rows = [("run", "env", "algo", "seed", "gen", "frames", "budget", "best", "state")]
     for r in found:
         best = "-" if r.best_score is None else f"{r.best_score:,.1f}"
-        budget = f"{r.frames:,}" + ("" if r.budget_frames is None else f" / {r.budget_frames:,}")
-        t.add_row(str(r.folder), r.env, r.algo, str(r.seed), str(r.generation), budget, best, r.state)
-    con.print(t)
+        share = "-" if not r.budget_frames else f"{100 * r.frames / r.budget_frames:.0f}%"
+        rows.append((str(r.folder), r.env.removeprefix("ALE/"), r.algo, str(r.seed), str(r.generation), f"{r.frames:,}",
+                     share, best, r.state))
+    widths = [max(len(row[i]) for row in rows) for i in range(len(rows[0]))]
+    right = {3, 4, 5, 6, 7}  # numbers align right
+    for row in rows:  # plain aligned lines: whole paths, readable in a pipe as on a terminal
+        click.echo("  ".join(c.rjust(w) if i in right else c.ljust(w) for i, (c, w) in enumerate(zip(row, widths))).rstrip())
 
 
 COMMANDS = [plot_cmd, report_cmd, plot_maze_cmd, runs_cmd]
