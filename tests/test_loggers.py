@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import csv
 import json
+import time
 
 import pytest
 from click.testing import CliRunner
@@ -56,14 +57,14 @@ def test_tensorboard_scalars_are_the_log_fields_at_game_frames(tmp_path, noise_c
     assert [e.value for e in events] == pytest.approx([r["elite_score"] for r in log])
 
 
-def _wandb_records(path) -> tuple[list[dict], dict]:
+def _wandb_records(path) -> tuple[list[dict], dict, bool]:
     """The history rows and the run's config of an offline W&B run file (a LevelDB-style log of protobuf
     Records in 32 KiB blocks; wandb >= 0.20 ships no Python reader)."""
     import struct
 
     from wandb.proto import wandb_internal_pb2 as pb
 
-    data, pos, part, rows, config = path.read_bytes(), 7, b"", [], {}  # 7: the ":W&B" magic and version
+    data, pos, part, rows, config, ended = path.read_bytes(), 7, b"", [], {}, False  # 7: magic and version
     while pos + 7 <= len(data):
         left = 32768 - pos % 32768
         if left < 7:  # a block's tail too short for a record header is padding
@@ -81,7 +82,8 @@ def _wandb_records(path) -> tuple[list[dict], dict]:
                 rows.append(dict(row, _step=rec.history.step.num))
             elif kind == "run":
                 config = {u.key: json.loads(u.value_json) for u in rec.run.config.update}
-    return rows, config
+            ended = ended or kind == "exit"
+    return rows, config, ended
 
 
 def test_wandb_offline_run_gets_the_metrics_at_game_frames(tmp_path, noise_cache, monkeypatch):
@@ -90,8 +92,13 @@ def test_wandb_offline_run_gets_the_metrics_at_game_frames(tmp_path, noise_cache
     monkeypatch.setenv("WANDB_SILENT", "true")
     folder = _train(tmp_path, noise_cache, "--log", "wandb")
     (run_file,) = (folder / "wandb").glob("offline-run-*/*.wandb")
-    rows, config = _wandb_records(run_file)
+    for _ in range(100):  # wandb's service process may still be writing the file when finish() returns
+        rows, config, ended = _wandb_records(run_file)
+        if ended:
+            break
+        time.sleep(0.1)
     log = _log(folder)
+    assert "config" in config, (run_file, sorted(config))
     assert config["config"] == json.loads((folder / "config.json").read_text())["config"]
     assert [r["_step"] for r in rows] == [r["frames"] for r in log]
     for row, rec in zip(rows, log):
@@ -109,3 +116,16 @@ def test_config_json_records_command_versions_and_platform(tmp_path, noise_cache
     assert set(p["versions"]) == set(provenance.LIBRARIES) and p["versions"]["torch"] and p["versions"]["numpy"]
     assert p["deepga"] and p["platform"] and p["python"]
     assert "command" in p
+
+
+def test_a_wandb_that_cannot_start_is_one_line_and_leaves_no_folder(tmp_path, noise_cache, monkeypatch):
+    wandb = pytest.importorskip("wandb")
+
+    def refuse(**kw):
+        raise wandb.errors.UsageError("api_key not configured (no-tty)")
+
+    monkeypatch.setattr(wandb, "init", refuse)
+    r = CliRunner().invoke(cli, ["train", *TINY, "--generations", "1", "-o", str(tmp_path / "r"),
+                                 "--cache-dir", str(noise_cache), "--log", "wandb"])
+    assert_one_error_line(r, "wandb login", "WANDB_MODE=offline")
+    assert not (tmp_path / "r").exists()

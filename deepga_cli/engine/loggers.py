@@ -20,10 +20,14 @@ import json
 import math
 from pathlib import Path
 
-from deepga_cli.errors import ConfigError, DependencyMissingError
+from deepga_cli.errors import ConfigError, DeepgaError, DependencyMissingError
 from deepga_cli.genome.atomic import write_atomic
 
 LOG_KINDS = ("csv", "tensorboard", "wandb")
+
+
+class LoggerError(DeepgaError):
+    """A logging sink that cannot start (W&B not logged in, say)."""
 
 
 def as_dict(record) -> dict:
@@ -111,8 +115,12 @@ class WandbLogger:
             raise DependencyMissingError("--log wandb needs the wandb package, which is not installed;"
                                          " install it with `pip install 'deepga[wandb]'`") from None
         self.wandb = wandb
-        self.run = wandb.init(project=project, name=Path(folder).name, id=run_id, dir=str(folder), config=config,
-                              resume="allow", reinit="create_new")
+        try:
+            self.run = wandb.init(project=project, name=Path(folder).name, id=run_id, dir=str(folder), config=config,
+                                  resume="allow", reinit="create_new")
+        except Exception as e:  # not logged in, no network, a bad setting: wandb's own errors vary by version
+            raise LoggerError(f"--log wandb: W&B could not start a run ({type(e).__name__}: {e}); log in with"
+                              " `wandb login`, or set WANDB_MODE=offline to write only under the run folder") from None
 
     def log(self, record) -> None:
         values = scalars(record)
