@@ -42,8 +42,13 @@ def genome_summary(path: Path, data: bytes, obj) -> dict:
     else:
         out.update(
             n_members=len(obj.genomes),
-            n_mutations_max=max((len(g) for g in obj.genomes), default=0),
+            n_mutations_max=max(_lengths(obj.genomes), default=0),
             state_keys=sorted(obj.state),
             compression_ratio=weights_bytes * len(obj.genomes) / len(data),
         )
     return out
+
+
+def _lengths(genomes) -> list[int]:
+    """Each member's mutation count; a population read from a file knows them without building its genomes."""
+    return genomes.lengths() if hasattr(genomes, "lengths") else [len(g) for g in genomes]
