@@ -682,6 +682,21 @@ def test_conformance_runner_reports_a_wrong_decoder(tmp_path):
                                                        if r.get("member_params_sha256", [None]) != [])
 
 
+def test_conformance_runner_takes_the_decoder_as_one_quoted_string(tmp_path):
+    """check.py "python fake.py" runs the command (it used to look for a program named 'python fake.py')."""
+    import shlex
+    import subprocess
+    import sys
+
+    fake = tmp_path / "fake.py"
+    fake.write_text("import sys, json\nfor _ in sys.argv[1:]: print(json.dumps({'error': 'DgaHeaderError'}))\n")
+    decoder = f"{shlex.quote(sys.executable)} {shlex.quote(str(fake))}"
+    proc = subprocess.run([sys.executable, str(VECTORS / "check.py"), decoder],
+                          capture_output=True, text=True, timeout=120, check=False)
+    assert "No such file" not in proc.stdout
+    assert sum(r["error"] == "DgaHeaderError" for r in BAD.values()) == proc.stdout.count("PASS")
+
+
 def test_conformance_decoder_output(table, capsys, monkeypatch):
     from deepga_cli.genome import conformance
 

@@ -2,6 +2,7 @@
 
     python formats/vectors/check.py DECODER...              # e.g. ./mydecoder, or: node decode.js
     python formats/vectors/check.py python -m deepga_cli.genome.conformance
+    python formats/vectors/check.py "python -m deepga_cli.genome.conformance"   # one quoted string works too
 
 Runs the decoder command over every golden file (vectors.json "files") and
 every bad file (vectors.json "bad", in bad/), all paths as arguments of one
@@ -18,6 +19,7 @@ from __future__ import annotations
 
 import argparse
 import hashlib
+import shlex
 import json
 import subprocess
 import sys
@@ -35,6 +37,13 @@ def expectations(doc: dict) -> list[tuple[str, Path, dict]]:
     for name, rec in sorted(doc["bad"].items()):
         out.append((f"bad/{name}", HERE / "bad" / name, {"error": rec["error"]}))
     return out
+
+
+def decoder_command(words: list[str]) -> list[str]:
+    """The decoder as an argument list: one quoted string that names no file is split as a shell would."""
+    if len(words) == 1 and not Path(words[0]).exists():
+        return shlex.split(words[0])
+    return words
 
 
 def run(decoder: list[str], paths: list[Path], timeout: float) -> list[object]:
@@ -77,6 +86,7 @@ def main(argv=None) -> int:
     args = ap.parse_args(argv)
     if not args.decoder:
         ap.error("give the decoder command")
+    decoder = decoder_command(args.decoder)
     doc = json.loads((HERE / "vectors.json").read_text())
     cases = expectations(doc)
     records = {**doc["files"], **{f"bad/{n}": r for n, r in doc["bad"].items()}}
@@ -87,9 +97,9 @@ def main(argv=None) -> int:
         return 2
     paths = [p for _, p, _ in cases]
     if args.per_file:
-        got = [run(args.decoder, [p], args.timeout)[0] for p in paths]
+        got = [run(decoder, [p], args.timeout)[0] for p in paths]
     else:
-        got = run(args.decoder, paths, args.timeout)
+        got = run(decoder, paths, args.timeout)
     width = max(len(name) for name, _, _ in cases)
     failed = 0
     for (name, _, expected), result in zip(cases, got):
