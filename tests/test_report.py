@@ -378,6 +378,8 @@ def test_runs_lists_state_progress_and_best(invoke, tmp_path):
     lines = r.output.splitlines()
     assert r.exit_code == 0 and lines[0].split() == ["run", "env", "algo", "seed", "gen", "frames", "budget", "best", "state"]
     assert len(lines) == 5 and lines[1].split()[-1] == "stopped" and lines[1].split()[0].endswith("done")
+    budget = {Path(line.split()[0]).name: line.split()[6] for line in lines[1:]}
+    assert budget == {"done": "2%", "limited": "100%", "spent": "100%", "empty": "0%"}  # a generation limit counts
 
 
 def test_maze_picture_has_coordinate_ticks_and_names_the_image_maze(tmp_path):

@@ -196,7 +196,7 @@ def runs_cmd(folder, as_json):
     rows = [("run", "env", "algo", "seed", "gen", "frames", "budget", "best", "state")]
     for r in found:
         best = "-" if r.best_score is None else f"{r.best_score:,.1f}"
-        share = "-" if not r.budget_frames else f"{100 * r.frames / r.budget_frames:.0f}%"
+        share = "-" if r.progress is None else f"{100 * r.progress:.0f}%"
         rows.append((str(r.folder), r.env.removeprefix("ALE/"), r.algo, str(r.seed), str(r.generation), f"{r.frames:,}",
                      share, best, r.state))
     widths = [max(len(row[i]) for row in rows) for i in range(len(rows[0]))]

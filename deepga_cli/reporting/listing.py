@@ -28,13 +28,21 @@ class RunStatus:
     generation: int  # finished generations
     frames: int  # game frames spent
     budget_frames: int | None
+    budget_generations: int | None  # --generations, when the run has a generation limit too
     best_score: float | None  # the best elite's re-evaluation mean so far
     state: str  # "finished", "stopped" or "empty"
 
     def to_json(self) -> dict:
         return {"folder": str(self.folder), "env": self.env, "algo": self.algo, "seed": self.seed,
                 "generation": self.generation, "frames": self.frames, "budget_frames": self.budget_frames,
-                "best_score": self.best_score, "state": self.state}
+                "budget_generations": self.budget_generations, "progress": self.progress, "best_score": self.best_score, "state": self.state}
+
+    @property
+    def progress(self) -> float | None:
+        """The share of the budget spent: of the frames or of the generation limit, whichever ends the run first."""
+        shares = [done / limit for done, limit in ((self.frames, self.budget_frames),
+                                                   (self.generation, self.budget_generations)) if limit]
+        return min(1.0, max(shares)) if shares else None
 
 
 def _last_record(log: Path) -> dict | None:
@@ -71,7 +79,7 @@ def run_status(folder) -> RunStatus | None:
         state = "stopped"
     best = last.get("best_score") if last else None
     return RunStatus(folder, env, str(config.get("algo", "?")), config.get("seed"), generation, frames, budget,
-                     None if best is None else float(best), state)
+                     limit, None if best is None else float(best), state)
 
 
 def find_runs(root) -> list[RunStatus]:
