@@ -352,12 +352,15 @@ def test_plot_and_report_skip_what_is_not_a_finished_run_with_one_warning(invoke
     junk.mkdir()
     empty = make_run(tmp_path, "empty")
     (empty / "log.jsonl").write_text("")
+    stray = tmp_path / "notes.txt"  # a file beside the run folders, as `runs/*` picks it up
+    stray.write_text("seed 3 crashed\n")
     for args in (("report", "--json"), ("plot", "-o", tmp_path / "c.png")):
-        r = invoke(*args[:1], *two_games, junk, empty, *args[1:])
+        r = invoke(*args[:1], *two_games, junk, empty, stray, *args[1:])
         assert r.exit_code == 0, r.output
         warnings = r.stderr.splitlines()
-        assert len(warnings) == 2 and all(w.startswith("deepga: warning: skipping ") for w in warnings)
+        assert len(warnings) == 3 and all(w.startswith("deepga: warning: skipping ") for w in warnings)
         assert str(junk) in warnings[0] and "no generation yet" in warnings[1]
+        assert str(stray) in warnings[2] and "not a folder" in warnings[2]
     assert len(json.loads(invoke("report", *two_games, junk, "--json").stdout)["runs"]) == 11
 
 

@@ -11,8 +11,8 @@ from deepga_cli.errors import ConfigError
 from deepga_cli.reporting import curves, listing, maze_plot, tables
 from deepga_cli.reporting.runs import METRICS, game_name, load_runs
 
-_RUNS = click.argument("runs", nargs=-1, required=True,
-                       type=click.Path(exists=True, file_okay=False, path_type=Path))
+# Files are let through so that `runs/*` with a stray file beside the folders skips it with a warning.
+_RUNS = click.argument("runs", nargs=-1, required=True, type=click.Path(exists=True, path_type=Path))
 
 
 def _figure_path(ctx, param, value):
