@@ -193,7 +193,7 @@ def test_compress_bad_input_is_one_line(run, cache, tmp_path):
     p = _damaged(tmp_path, "genome-atari-large-derived-compressed.dga", lambda b: b[:-1])
     assert_one_error_line(run("compress", p, "-o", out, "--cache-dir", cache), str(p), "checksum does not match")
     r = run("compress", VECTORS / "genome-mlp-init.dga", "-o", tmp_path / "nope" / "x.dga", "--cache-dir", cache)
-    assert_one_error_line(r, "no such file or folder")
+    assert_one_error_line(r, "no such folder")
     assert not out.exists()
 
 
@@ -285,8 +285,10 @@ def test_population_file_given_to_decode(run, cache, tmp_path):
 
 
 def test_output_folder_missing(run, cache, tmp_path):
-    r = run("decode", VECTORS / "genome-mlp-init.dga", "-o", tmp_path / "nope" / "w.h5", "--cache-dir", cache)
-    assert_one_error_line(r, "no such file or folder")
+    for name in ("w.h5", "w.onnx", "w.pt"):
+        r = run("decode", VECTORS / "genome-mlp-init.dga", "-o", tmp_path / "nope" / name, "--cache-dir", cache)
+        assert_one_error_line(r, f"{tmp_path / 'nope'}: no such folder; create it")
+        assert ".tmp" not in r.output  # the atomic write's temporary file is not the user's path
 
 
 def test_help_and_info_do_not_load_torch():

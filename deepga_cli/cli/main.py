@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import errno
 import sys
+from pathlib import Path
 
 import click
 
@@ -32,6 +33,11 @@ class CliError(click.ClickException):
 def os_error_line(e: OSError) -> str:
     """A failed file operation as input, rule, actual value and fix."""
     where = e.filename or "file"
+    name = Path(str(where))
+    if name.name.startswith(".") and name.name.endswith(".tmp"):  # an atomic write's temporary file: its folder failed
+        where = name.parent
+    if e.errno == errno.ENOENT and e.filename and not name.parent.is_dir():
+        return f"{name.parent}: no such folder; create it (mkdir -p {name.parent}) or choose another output path"
     if e.errno == errno.ENOSPC:
         return f"{where}: no space left on the device; free some space or choose another folder (nothing already written was lost)"
     if e.errno in (errno.EACCES, errno.EPERM, errno.EROFS):

@@ -35,7 +35,8 @@ class RunStatus:
     def to_json(self) -> dict:
         return {"folder": str(self.folder), "env": self.env, "algo": self.algo, "seed": self.seed,
                 "generation": self.generation, "frames": self.frames, "budget_frames": self.budget_frames,
-                "budget_generations": self.budget_generations, "progress": self.progress, "best_score": self.best_score, "state": self.state}
+                "budget_generations": self.budget_generations, "progress": self.progress,
+                "best_score": self.best_score, "state": self.state}
 
     @property
     def progress(self) -> float | None:
