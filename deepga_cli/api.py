@@ -53,6 +53,10 @@ def preset(name: str = "atari", **changes) -> TrainConfig:
     """A preset's config (`deepga train --preset NAME`) with `changes` applied, e.g. ``preset("quickstart", seed=3)``."""
     if name not in PRESETS:
         raise ConfigError(f"preset {name!r} is not known; choose one of {sorted(PRESETS)}")
+    unknown = sorted(set(changes) - set(TrainConfig.__dataclass_fields__))
+    if unknown:
+        raise ConfigError(f"preset({name!r}, ...): unknown config field(s) {unknown}; the fields are"
+                          f" {sorted(TrainConfig.__dataclass_fields__)}")
     return PRESETS[name].replace(**changes)
 
 
@@ -135,6 +139,15 @@ def evaluate(genome, episodes: int = 200, seed: int = 0, max_frames: int | None 
     return _evaluate_genome(gf, table, episodes, seed, cap, workers, slots, device)
 
 
+def _log_kinds(log) -> tuple[str, ...]:
+    """`log` as a tuple of sinks ("csv" alone counts as one), refused before the run folder is written if unknown."""
+    kinds = (log,) if isinstance(log, str) else tuple(log)
+    unknown = [k for k in kinds if k not in LOG_KINDS]
+    if unknown:
+        raise ConfigError(f"log={log!r}: {unknown[0]!r} is not a logger; choose from {', '.join(LOG_KINDS)}")
+    return kinds
+
+
 def _drive(run: _run.Run, on_generation: Callback | None, log) -> _run.Run:
     with for_run(log, run) as loggers:
         for record in _run.train(run):
@@ -154,12 +167,13 @@ def train(config: TrainConfig, folder, options: RunOptions = RunOptions(workers=
         on_generation: called with each generation's record (the dict log.jsonl holds)
             after its checkpoint is written; returning False stops the run there
             (`resume` continues it, to the same result).
-        log: extra sinks, any of `LOG_KINDS` ("csv", "tensorboard", "wandb").
+        log: extra sinks, any of `LOG_KINDS` ("csv", "tensorboard", "wandb"), or one as a string.
         force: overwrite a run already in `folder`.
 
     Returns:
         The `Run`: ``run.strategy`` (elite, best, generation), ``run.frames_total``, ``run.folder``.
     """
+    log = _log_kinds(log)
     run = _run.start(folder, config, options, force=force, cache_dir=cache_dir)
     return _drive(run, on_generation, log)
 
@@ -167,6 +181,7 @@ def train(config: TrainConfig, folder, options: RunOptions = RunOptions(workers=
 def resume(folder, frames: int | None = None, generations: int | None = None, options: RunOptions | None = None,
            on_generation: Callback | None = None, log=(), cache_dir=None) -> _run.Run:
     """Continue the run in `folder` from its checkpoint (as `deepga resume`), optionally with a new budget."""
+    log = _log_kinds(log)
     run = _run.resume(folder, frames, generations, options, cache_dir=cache_dir)
     return _drive(run, on_generation, log)
 

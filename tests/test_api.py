@@ -83,3 +83,16 @@ def test_the_example_script_runs(tmp_path, noise_cache):
     assert out.returncode == 0, out.stderr
     assert "own loop: generation 3" in out.stdout and (tmp_path / "run" / "best.pt").is_file()
     assert (tmp_path / "run" / "log.csv").read_text().count("\n") == 3  # header and two generations
+
+
+def test_mistakes_are_config_errors_that_leave_no_run_folder(tmp_path, noise_cache):
+    import pytest
+
+    with pytest.raises(dg.DeepgaError, match=r"unknown config field\(s\) \['populaton'\]"):
+        dg.preset("hard-maze", populaton=8)  # a TypeError from the dataclass before
+    config = dg.preset("hard-maze", **TINY)
+    with pytest.raises(dg.DeepgaError, match="'tensorbord' is not a logger"):
+        dg.train(config, tmp_path / "r", log=["csv", "tensorbord"], cache_dir=noise_cache)
+    assert not (tmp_path / "r").exists()  # so the corrected call needs no force=True
+    dg.train(config.replace(generations=1), tmp_path / "r", log="csv", cache_dir=noise_cache)  # one sink as a string
+    assert (tmp_path / "r" / "log.csv").read_text().count("\n") == 2
