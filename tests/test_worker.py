@@ -59,21 +59,25 @@ def test_grouped_atari_episodes_equal_one_at_a_time(table):
     assert len({score for score, _, _ in alone.values()}) > 1 or len({f for _, f, _ in alone.values()}) > 1
 
 
-def test_individuals_in_play_are_capped_by_their_weights(table, monkeypatch):
-    """A CPU worker keeps few big nets in play (their weights stay in cache); outcomes unchanged."""
+def test_individuals_in_play_never_change_outcomes(table, monkeypatch):
+    """However many individuals a CPU worker keeps in play (1, 2 or 8: what a machine's calibration may pick),
+    every episode's score and frames are the same; a GPU fills every slot, a small net every slot."""
     from deepga_cli.engine import worker
 
     spec = resolve_env("Frostbite")
     arch = nature_dqn(n_outputs=env_info(spec).n_outputs)
-    assert worker.play_rows(arch, "cpu", 16) == 6 and worker.play_rows(arch, "cuda", 16) == 16
+    assert worker.play_rows(arch, "cuda", 16) == 16 and worker.play_rows(mlp_small(), "cpu", 16) == 16
     parent = Genome(7, (11,), (0.05,))
-    work = [(parent.child(3000 + i, 0.05), n) for i, n in enumerate((1, 1, 1, 4, 1))]
+    work = [(parent.child(3000 + i, 0.05), n) for i, n in enumerate((1, 1, 1, 4, 1, 1))]
     eps = episodes(work)
     alone, _ = play(spec, arch, table, eps, n_slots=1, parents=[parent])
-    monkeypatch.setattr(worker, "WEIGHTS_IN_PLAY", 2 * 4 * arch.n_params)  # room for two individuals
-    capped, counts = play(spec, arch, table, eps, n_slots=8, group=4, parents=[parent])
-    assert capped == alone
-    assert counts["rows"] <= 2 * counts["forwards"] < counts["observations"] * 2
+    for k in (1, 2, 8):
+        monkeypatch.setattr(worker, "play_rows", lambda arch, device, n_slots, k=k: min(k, n_slots))
+        got, counts = play(spec, arch, table, eps, n_slots=8, group=4, parents=[parent])
+        assert got == alone, k
+        assert counts["rows"] <= k * counts["forwards"], (k, counts)  # never more individuals in one forward
+        if k == 8:
+            assert counts["rows"] > 2 * counts["forwards"]  # several individuals did share forwards
 
 
 def test_grouped_maze_episodes_equal_one_at_a_time_with_behaviours(table):

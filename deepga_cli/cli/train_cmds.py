@@ -104,7 +104,17 @@ def _speed_options(f):
     f = click.option("--quiet", is_flag=True, help="Print only the final summary.")(f)
     f = click.option("--cache-dir", type=click.Path(file_okay=False, path_type=Path), envvar="DEEPGA_CACHE_DIR",
                      default=None, show_envvar=True, help="Cache folder for noise tables.")(f)
+    f = click.option("--recalibrate", is_flag=True, expose_value=False, callback=_recalibrate,
+                     help="Measure again how many individuals a CPU worker keeps in play on this machine"
+                          " (calibration.json in $DEEPGA_CACHE_DIR or ~/.cache/deepga; speed only, never results).")(f)
     return f
+
+
+def _recalibrate(ctx, param, value) -> None:
+    if value:
+        from deepga_cli.policies import calibrate  # here: it loads torch
+
+        calibrate.forget()
 
 
 @click.command("train")

@@ -43,22 +43,20 @@ def check_device(device: str) -> None:
                           f"{torch.__version__} sees none; use --device cpu")
 
 
-WEIGHTS_IN_PLAY = 40 << 20  # bytes of distinct weights a CPU worker keeps in play (see `play_rows`)
-
-
 def play_rows(arch: Architecture, device: str, n_slots: int) -> int:
     """How many individuals a worker plays at once (each may play several episodes in its row).
 
-    Each step reads the weights of every individual in play. On a CPU,
-    individuals beyond a few 4M nets push that working set out of the caches
-    and every forward waits on memory (benchmarks/throughput.py: 2 processes
-    x 2 individuals of `atari-large` forward ~1,050/s, x 16 ~760/s): so at
-    most WEIGHTS_IN_PLAY bytes of weights, at least 2 individuals. Small nets
-    and a GPU fill every slot.
+    Each step reads the weights of every individual in play. On a CPU, how
+    many big nets' weights stay in the caches while every core does the same
+    depends on the machine, so it is measured once per machine and net
+    (`deepga_cli.policies.calibrate`; `deepga train --recalibrate` measures
+    again); small nets and a GPU fill every slot. Outcomes never depend on it.
     """
+    from deepga_cli.policies.calibrate import individuals_in_play
+
     if device != "cpu":
         return n_slots
-    return max(2, min(n_slots, WEIGHTS_IN_PLAY // (4 * arch.n_params)))
+    return individuals_in_play(arch, n_slots)
 
 
 NORM_CLIP = 5.0  # normalised inputs are clipped to [-5, 5], as the paper's code did
