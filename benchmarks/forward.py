@@ -1,132 +1,186 @@
-"""Forwards per second of the batched per-individual policy on CPU, against its limits.
+"""deepga's per-individual CPU forward against a plain torch module, side by side, layer by layer.
 
-Prints, for the paper's 4M-parameter `atari-large` net and the 1.7M `nature-dqn`,
-the rate of `BatchedPolicy` with K = 1, 8 and 32 individuals per call (M = 1
-observation each; one row with M = 4), a loop of ordinary single-network torch
-modules (the naive baseline), the grouped-convolution alternative, and the
-"weight-stream limit": a forward with M = 1 reads its individual's whole weight
-vector, so forwards/s <= memory read bandwidth / (4 * n_params). Bandwidth is
-measured in the same run (torch sum over 1 GiB, larger than the caches); a row
-with M = 4 reads the weights once for 4 forwards and may pass the limit.
+For the paper's 4M-parameter `atari-large` net and the 1.7M `nature-dqn`, one
+torch thread (as every evaluation worker runs), one observation per
+individual (a training episode's shape):
 
-A population of 32 steps in lockstep, so every row cycles through the same 32
-distinct weight vectors (512 MiB for atari-large): weights stream from memory
-as in a real run and no row enjoys a cache-hot single network.
+- the whole forward: `BatchedPolicy` with K individuals in play (K = 1, 2
+  and the machine's calibrated choice, `deepga_cli.policies.calibrate`),
+  uint8 frames in, actions out; against `module_from_flat`'s ordinary
+  `nn.Module` with batch 1, the frame scaled to float first, as the naive
+  baseline of benchmarks/throughput.py runs it;
+- layer by layer: each conv as deepga runs it (NHWC im2col + one MKL GEMM per
+  individual) against `nn.Conv2d` (the backend torch picks for it is
+  printed: oneDNN "Mkldnn" or its own im2col "Slow2d"), and the big dense
+  layer as deepga runs it (a GEMM of 2 rows: one row alone takes MKL's
+  matrix-vector path, whose bits differ, DESIGN.md invariant 2) against
+  `nn.Linear` with batch 1 (that matrix-vector path);
+- the bits: deepga's outputs are the same whatever K (checked here), while
+  the plain module's differ from them in the last bits (a different kernel:
+  printed, not a failure);
+- the weight-stream limit: reading one individual's weights once (torch sum
+  over the same bytes), the floor of a forward whose weights are not cached.
 
-Run: ``python benchmarks/forward.py`` (about a minute; ``--threads 1`` for the
-per-process rate of a multi-process evaluator).
+Timings are CPU time of this process (``time.process_time``), the best of
+--rounds rounds taken in turns, so a neighbour's busy minute on a shared
+machine costs a round, not a method; the load average and the CPU steal
+(time the hypervisor gave other guests, /proc/stat) are printed. A ratio
+"module / deepga" >= 1 means deepga's forward is at least as fast.
+
+    python benchmarks/forward.py [--rounds 5] [--seconds 0.3]
+
+``MKL_ENABLE_INSTRUCTIONS=AVX2`` (and ``ONEDNN_MAX_CPU_ISA=AVX2``) in the
+environment makes an AVX-512 machine run the kernels an AVX2-only CPU gets.
 """
 
 from __future__ import annotations
 
 import argparse
+import os
+import platform
 import sys
 import time
-from functools import partial
 from pathlib import Path
 
 import torch
 import torch.nn.functional as F
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # run from a checkout, installed or not
-from deepga_cli.policies.registry import atari_large, nature_dqn
-from deepga_cli.policies.torch_net import BatchedPolicy, _plan, module_from_flat
+from deepga_cli.policies import calibrate  # noqa: E402
+from deepga_cli.policies.registry import atari_large, nature_dqn  # noqa: E402
+from deepga_cli.policies.torch_net import BatchedPolicy, _conv, _plan, module_from_flat  # noqa: E402
 
-POPULATION = 32
 
-
-def best_time(fn, seconds: float, min_trials: int = 3) -> float:
-    """Best wall time of one call over repeated trials (robust to a noisy, shared machine)."""
+def cpu_seconds(fn, seconds: float) -> float:
+    """CPU seconds of one call: calls for about `seconds` of CPU time, averaged."""
     fn()
-    best, start, trials = float("inf"), time.perf_counter(), 0
-    while trials < min_trials or time.perf_counter() - start < seconds:
-        t = time.perf_counter()
+    n, t0 = 0, time.process_time()
+    while n < 3 or time.process_time() - t0 < seconds:
         fn()
-        best = min(best, time.perf_counter() - t)
-        trials += 1
+        n += 1
+    return (time.process_time() - t0) / n
+
+
+def timed(methods: dict, rounds: int, seconds: float) -> dict[str, float]:
+    """Best CPU seconds per call of each method over `rounds` rounds, methods in turns."""
+    best = {name: float("inf") for name in methods}
+    for _ in range(rounds):
+        for name, fn in methods.items():
+            best[name] = min(best[name], cpu_seconds(fn, seconds))
     return best
 
 
-def read_bandwidth(seconds: float) -> float:
-    """Memory read bandwidth in bytes/s: torch sum of a 1 GiB float32 array."""
-    big = torch.ones(1 << 28)
-    return big.numel() * 4 / best_time(big.sum, seconds)
+def _ticks() -> tuple[int, int]:
+    try:
+        fields = [int(v) for v in open("/proc/stat").readline().split()[1:]]
+    except (OSError, ValueError):
+        return 0, 0
+    return sum(fields[:8]), fields[7] if len(fields) > 7 else 0
 
 
-def grouped_conv_forward(steps, weights: torch.Tensor, obs: torch.Tensor) -> torch.Tensor:
-    """The alternative: NCHW grouped conv (groups = K) with permuted weights, then bmm."""
-    K, M = obs.shape[:2]
-    x = obs.permute(1, 0, 4, 2, 3).reshape(M, K * obs.shape[-1], *obs.shape[2:4])  # (M, K*C, H, W)
-    for st in steps:
-        w = weights[:, st.w_off : st.w_off + st.w_size]
-        b = weights[:, st.b_off : st.b_off + st.units]
-        if st.kind == "conv":
-            kh, kw, ci, co = st.w_shape
-            wt = w.view(K, kh, kw, ci, co).permute(0, 4, 3, 1, 2).reshape(K * co, ci, kh, kw)
-            top, bottom, left, right = st.pads
-            x = F.conv2d(F.pad(x, (left, right, top, bottom)), wt, b.reshape(-1), stride=st.stride, groups=K)
-        else:
-            if x.dim() == 4:  # (M, K*C, H, W) -> (K, M, H*W*C): the (H, W, C) flatten
-                x = x.view(M, K, -1, *x.shape[2:]).permute(1, 0, 3, 4, 2).reshape(K, M, -1)
-            x = torch.baddbmm(b.unsqueeze(1), x, w.view(K, *st.w_shape))
-        if st.act == "relu":
-            x = torch.relu_(x)
-    return x
+def _steal(before: tuple[int, int]) -> str:
+    total, steal = (now - then for now, then in zip(_ticks(), before))
+    return f"{100 * steal / total:.0f}%" if total > 0 else "n/a"
 
 
-def bench_arch(arch, seconds: float) -> list[tuple[str, int, int, float]]:
-    """Rows (method, K, M, forwards/s) for one architecture; a forward is one observation."""
+def machine_line() -> str:
+    m = calibrate.machine()
+    env = " ".join(f"{k}={v}" for k, v in m["env"].items())
+    return (f"{m['cpu']}, {m['cores']} usable cores; torch {torch.__version__} (CPU kernels {m['isa']}, MKL "
+            f"{'yes' if torch.backends.mkl.is_available() else 'no'}, oneDNN "
+            f"{'yes' if torch.backends.mkldnn.is_available() else 'no'}), Python {platform.python_version()}"
+            + (f"; {env}" if env else ""))
+
+
+def whole(arch, rounds: int, seconds: float, rows: int) -> list[tuple[str, float]]:
+    """(method, CPU seconds per individual forward) for the whole net, and the bits check."""
     gen = torch.Generator().manual_seed(0)
-    weights = torch.randn(POPULATION, arch.n_params, generator=gen) * 0.01
-    obs = torch.rand(POPULATION, 4, *arch.input_shape, generator=gen)
-    policy, steps = BatchedPolicy(arch), _plan(arch)
+    ks = sorted({1, 2, rows})
+    weights = torch.randn(max(ks), arch.n_params, generator=gen) * 0.02
+    frames = torch.randint(0, 256, (max(ks), 1, *arch.input_shape), generator=gen, dtype=torch.uint8)
+    policy = BatchedPolicy(arch)
+    net = module_from_flat(arch, weights[0].numpy())
+    with torch.inference_mode():
+        outs = {k: policy(weights[:k], frames[:k]) for k in ks}
+        same = all(torch.equal(outs[k], outs[max(ks)][:k]) for k in ks)
+        module_out = net(frames[0].float().div_(255.0))
+        methods = {f"deepga, {k} individual{'s' if k > 1 else ''} in play": (lambda k=k: policy.act(weights[:k], frames[:k]))
+                   for k in ks}
+        methods["plain nn.Module, batch 1"] = lambda: int(net(frames[0].float().div_(255.0)).argmax())
+        best = timed(methods, rounds, seconds)
+    per = [(name, s / (int(name.split(", ")[1].split()[0]) if name.startswith("deepga") else 1))
+           for name, s in best.items()]
+    print(f"  bits: deepga's outputs identical for K = {ks}: {same}; the plain module's identical to deepga's:"
+          f" {torch.equal(module_out, outs[1][0])} (max difference {(module_out - outs[1][0]).abs().max():.1e})")
+    return per
 
-    def sweep(fn, K, M):
-        """Time one pass of the whole population in calls of K individuals x M observations."""
 
-        def run():
-            for s in range(0, POPULATION, K):
-                fn(weights[s : s + K], obs[s : s + K, :M])
-
-        return POPULATION * M / best_time(run, seconds)
-
+def layers(arch, rounds: int, seconds: float) -> list[tuple[str, float, float, str]]:
+    """(layer, deepga CPU s per individual, plain module CPU s, module's kernel) for every layer, K = 2."""
+    K = 2
+    gen = torch.Generator().manual_seed(1)
+    weights = torch.randn(K, arch.n_params, generator=gen) * 0.02
+    net = module_from_flat(arch, weights[0].numpy())
+    x = torch.rand(K, *arch.input_shape, generator=gen)
+    xm = x[:1].permute(0, 3, 1, 2)
     rows = []
-    with torch.no_grad():
-        for K in (1, 8, 32):
-            rows.append(("BatchedPolicy (im2col + bmm)", K, 1, sweep(policy.forward, K, 1)))
-        for K in (8, 32):
-            rows.append(("grouped conv + bmm (alternative)", K, 1, sweep(partial(grouped_conv_forward, steps), K, 1)))
-        rows.append(("BatchedPolicy, 4 observations each", 8, 4, sweep(policy.forward, 8, 4)))
-        nets = [module_from_flat(arch, weights[k].numpy()) for k in range(POPULATION)]
-
-        def naive():
-            for k in range(POPULATION):
-                nets[k](obs[k, :1])
-
-        rows.append(("loop of single nn.Modules (naive)", 1, 1, POPULATION / best_time(naive, seconds)))
+    with torch.inference_mode():
+        for (name, layer), step in zip(net.layers.items(), _plan(arch)):
+            w = weights[:, step.w_off : step.w_off + step.w_size]
+            b = weights[:, step.b_off : step.b_off + step.units].unsqueeze(1)
+            if step.kind == "conv":
+                top, bottom, left, right = step.pads
+                xp = F.pad(xm, (left, right, top, bottom))
+                kernel = str(torch._C._select_conv_backend(xp, layer.weight, layer.bias, list(layer.stride),
+                                                            list(layer.padding), list(layer.dilation), False,
+                                                            [0, 0], 1, None)).split(".")[-1]
+                mine = (lambda x=x, w=w, b=b, step=step: _conv(x, w, b, step, K))
+                theirs = (lambda xp=xp, layer=layer, pads=(left, right, top, bottom), xm=xm: layer(F.pad(xm, pads)))
+                nxt, nxm = torch.relu(mine()), torch.relu(theirs())
+                label = f"{name} {step.kernel}x{step.kernel}/{step.stride}"
+            else:
+                flat = x.reshape(K, 1, -1)
+                two = flat.expand(K, 2, flat.shape[2]).contiguous()
+                mine = (lambda two=two, w=w, b=b, step=step: torch.baddbmm(b, two, w.view(K, *step.w_shape)))
+                xm = xm.permute(0, 2, 3, 1).flatten(1) if xm.dim() == 4 else xm
+                theirs = (lambda xm=xm, layer=layer: layer(xm))
+                kernel = "GEMV (1 row)"
+                nxt, nxm = mine()[:, :1], theirs()
+                label = f"{name} {step.w_shape[0]}x{step.w_shape[1]}"
+            best = timed({"mine": mine, "theirs": theirs}, rounds, seconds)
+            rows.append((label, best["mine"] / K, best["theirs"], kernel))
+            x, xm = nxt, nxm
+            if step.kind == "dense" and len(rows) >= len(arch.layers) - 1:
+                break  # the head (512 x outputs) is noise next to the rest
     return rows
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--threads", type=int, default=2, help="torch intra-op threads (default 2)")
-    ap.add_argument("--seconds", type=float, default=2.0, help="timing budget per row, seconds")
+    ap.add_argument("--rounds", type=int, default=5, help="rounds taken in turns; each method's best round")
+    ap.add_argument("--seconds", type=float, default=0.3, help="CPU seconds per method per round")
     args = ap.parse_args()
-    torch.set_num_threads(args.threads)
-    bandwidth = read_bandwidth(args.seconds)
-    print(f"torch {torch.__version__}, {torch.get_num_threads()} threads; K individuals x M observations per call")
-    print(f"memory read bandwidth (torch sum, 1 GiB): {bandwidth / 1e9:.1f} GB/s\n")
-    for arch in (atari_large(), nature_dqn()):
-        mib = arch.n_params * 4 / 2**20
-        limit = bandwidth / (arch.n_params * 4)
-        rows = bench_arch(arch, args.seconds)
-        naive = rows[-1][3]
-        print(f"{arch.name}: {arch.n_params:,} params, {mib:.1f} MiB of weights per individual")
-        print(f"  weight-stream limit: {limit:,.0f} forwards/s")
-        print(f"  {'method':36s} {'K':>3s} {'M':>2s} {'forwards/s':>11s} {'x naive':>8s} {'/ limit':>8s}")
-        for name, K, M, rate in rows:
-            print(f"  {name:36s} {K:3d} {M:2d} {rate:11,.0f} {rate / naive:8.2f} {rate / limit:8.2f}")
-        print()
+    torch.set_num_threads(1)
+    print(f"machine: {machine_line()}")
+    load, ticks = os.getloadavg()[0], _ticks()
+    print(f"one torch thread; CPU time of this process; best of {args.rounds} rounds; load average before {load:.2f}")
+    for arch in (atari_large(n_outputs=18), nature_dqn(n_outputs=18)):
+        rows = calibrate.individuals_in_play(arch, 16)
+        print(f"\n{arch.name}: {arch.n_params:,} parameters ({arch.n_params * 4 / 2**20:.1f} MiB),"
+              f" {rows} individuals in play per worker on this machine (calibrated, of 16 slots)")
+        per = whole(arch, args.rounds, args.seconds, rows)
+        module = dict(per)["plain nn.Module, batch 1"]
+        big = torch.ones(arch.n_params)
+        stream = timed({"read": big.sum}, args.rounds, args.seconds)["read"]
+        print(f"  {'whole forward, per individual':40s} {'CPU us':>8s} {'module / this':>14s}")
+        for name, s in per:
+            print(f"  {name:40s} {s * 1e6:8.0f} {module / s:14.2f}")
+        print(f"  {'floor: read the weights once (sum)':40s} {stream * 1e6:8.0f}")
+        print(f"  {'layer (deepga K = 2, per individual)':40s} {'deepga us':>9s} {'module us':>9s} {'module / deepga':>15s}"
+              f"  module's kernel")
+        for label, mine, theirs, kernel in layers(arch, args.rounds, args.seconds):
+            print(f"  {label:40s} {mine * 1e6:9.0f} {theirs * 1e6:9.0f} {theirs / mine:15.2f}  {kernel}")
+    print(f"\nload average after {os.getloadavg()[0]:.2f}; CPU steal during the run {_steal(ticks)}")
 
 
 if __name__ == "__main__":

@@ -63,7 +63,6 @@ class BackgroundPolicy(BatchedPolicy):
         self._windows = first.out_hw[0] * first.out_hw[1]
         self.base_size = self._windows * first.units
         self.max_rows = max(2, self._windows // 2)  # windows per individual beyond which the dense path is as cheap
-        self._key = (repr(arch), str(self.device))  # rows_independent's cache key, but for the thread count
         # flat offsets of a window's entries from its corner in the padded input, (kh, kw, C) order, counted in
         # int32 words when a pixel's channels make whole words (4 uint8 channels: one word)
         _, _, left, right = first.pads

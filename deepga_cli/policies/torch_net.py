@@ -121,6 +121,7 @@ class BatchedPolicy:
         self.n_outputs = arch.n_outputs
         self._steps = _plan(arch)
         self.takes_images = self._steps[0].kind == "conv"  # uint8 frames may go in unscaled (see `forward`)
+        self._key = (repr(arch), str(self.device))  # the exactness checks' cache key, but for threads and shape
 
     def __repr__(self) -> str:
         return f"BatchedPolicy({self.arch.name!r}, {self.n_params} params, device={str(self.device)!r})"
@@ -178,7 +179,7 @@ class BatchedPolicy:
     def _alone_ok(self, m: int) -> bool:
         """Whether one individual alone gets the bits it gets in a batch (checked once per shape and threads;
         on one thread it does for every registered net, so a worker's last episode costs one forward, not two)."""
-        key = (repr(self.arch), str(self.device), torch.get_num_threads(), m)
+        key = self._key + (torch.get_num_threads(), m)
         ok = _ALONE_OK.get(key)
         if ok is None:
             gen = torch.Generator().manual_seed(1)
@@ -223,7 +224,7 @@ class BatchedPolicy:
         2..limit against M = 1, with the current thread count; cached per
         architecture, device and thread count. Returns 1 when even M = 2 differs.
         """
-        key = (repr(self.arch), str(self.device), torch.get_num_threads())
+        key = self._key + (torch.get_num_threads(),)
         known = _SHARED_ROWS.get(key)
         if known is not None and (known[1] >= limit or known[0] < known[1]):  # checked that far, or failed earlier
             return min(known[0], limit)
@@ -254,6 +255,8 @@ def _conv(x: torch.Tensor, w: torch.Tensor, b: torch.Tensor, step: _Step, K: int
     """One conv for K individuals: NHWC (K*M, H, W, C) -> (K*M, Ho, Wo, O) by im2col and baddbmm."""
     k, s = step.kernel, step.stride
     top, bottom, left, right = step.pads
+    if x.dtype == torch.uint8:  # raw images: scaled elementwise as obs_to_input scales them, before the patches
+        x = _scale_uint8(x)  # repeat each pixel (k/s)^2 times: 4x fewer divisions than scaling the patches
     if step.pads != (0, 0, 0, 0):
         x = F.pad(x, (0, 0, left, right, top, bottom))  # explicit, so SAME may be asymmetric
     else:
@@ -263,8 +266,6 @@ def _conv(x: torch.Tensor, w: torch.Tensor, b: torch.Tensor, step: _Step, K: int
     sn, sh, sw, _ = x.stride()
     patches = x.as_strided((n, ho, wo, k, k, c), (sn, sh * s, sw * s, sh, sw, 1))
     patches = patches.reshape(K, (n // K) * ho * wo, k * k * c)  # the one copy: im2col
-    if patches.dtype == torch.uint8:  # raw images: scaled elementwise, as obs_to_input scales them
-        patches = _scale_uint8(patches)
     y = torch.baddbmm(b, patches, w.view(K, k * k * c, step.units))
     return y.view(n, ho, wo, step.units)
 
