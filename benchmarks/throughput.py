@@ -9,10 +9,11 @@ net and Frostbite, with W processes (default: one per core):
     (`SnapshotSlots`, one process per core); the faster is the limit;
 (b) the forward limit: `BatchedPolicy` alone in W processes of one torch
     thread, as many individuals with distinct weights as a deepga worker
-    keeps in play (`play_rows`: 2 of the 4M net), one observation each
-    (M = 1), as game frames/s (4 frames per forward); and, for information,
-    with 16 individuals (the weights then no longer stay in cache) and with 8
-    episodes of each individual sharing its forward (M = 8, the shape of
+    keeps in play (`play_rows`: measured once per machine, see
+    `deepga_cli/policies/calibrate.py`), one observation each (M = 1), as
+    game frames/s (4 frames per forward); and, for information, with 16
+    individuals and with G episodes of each individual sharing its forward
+    (G = what `BatchedPolicy.shared_rows` allows here, up to 8: the shape of
     elite re-evaluation and `deepga eval`);
 (c) deepga end to end: `deepga train`'s engine (start + train), a population
     of --population + 1 with elite re-evaluation (--candidates x
@@ -27,14 +28,19 @@ net and Frostbite, with W processes (default: one per core):
     time per process, one torch module per individual built from its flat
     weights, one forward per step; W processes.
 
-Printed: (c) per core, efficiency = (c) / (1 / (1/a + 1/b)), speedup (c) / (d),
+Printed first: the settings chosen on this machine (individuals in play per
+worker and the calibration's CPU time per forward for each candidate,
+episodes per shared forward, the CPU kernels' ISA). Then (c) per core,
+efficiency = (c) / ceiling with ceiling = 1 / (1/a + 1/b), speedup (c) / (d),
 (c) per core against the paper's ~360 game frames/s per core (720 CPUs, 1B
 frames in ~1 h; 48 cores, ~16 h), memory per worker, with the targets of
-issue 4 beside them, and the ceilings (a) and (b) set on this machine (an
+issues 4 and 25 beside them, and the ceilings (a) and (b) set on this machine (an
 evaluator must emulate every frame and forward every step, so per core and
 over (d) nothing exceeds 1 / (1/a + 1/b) on CPUs, min(a, b) with a GPU). The load average is printed
 before and after, and each part's CPU steal (/proc/stat: time the hypervisor
 gave other guests): on a shared machine they distort every wall-clock figure.
+(b) and (d) also print their rates per CPU second of their processes (`time.process_time`),
+which a neighbour's load distorts less; the ceiling and the ratios use wall-clock rates, as (c) is one.
 
     python benchmarks/throughput.py [--workers 2] [--seconds 20] [--repeats 3] [--population 40] [--generations 3]
 
@@ -74,8 +80,9 @@ import torch  # noqa: E402
 
 from deepga_cli.engine import run as run_mod  # noqa: E402
 from deepga_cli.engine.config import RunOptions, TrainConfig  # noqa: E402
-from deepga_cli.engine.worker import play_rows  # noqa: E402
+from deepga_cli.engine.worker import one_torch_thread, play_rows  # noqa: E402
 from deepga_cli.envs import env_info, resolve_env  # noqa: E402
+from deepga_cli.policies import calibrate  # noqa: E402
 from deepga_cli.policies.registry import atari_large  # noqa: E402
 from deepga_cli.policies.torch_net import BatchedPolicy, module_from_flat  # noqa: E402
 
@@ -153,8 +160,9 @@ def emulator_limit(game: str, workers: int, seconds: float) -> dict:
 
 # (b) the forward limit -----------------------------------------------------------------------------------------
 
-def _forward_worker(n_outputs: int, rows: int, m: int, seconds: float, seed: int, device: str = "cpu") -> tuple[int, float]:
-    """Forwards/s of `rows` individuals x `m` observations each, distinct weights, one torch thread."""
+def _forward_worker(n_outputs: int, rows: int, m: int, seconds: float, seed: int,
+                    device: str = "cpu") -> tuple[int, float, float]:
+    """(observations, wall s, CPU s) of `rows` individuals x `m` observations each, distinct weights, one torch thread."""
     torch.set_num_threads(1)
     policy = BatchedPolicy(atari_large(n_outputs=n_outputs), device)
     gen = torch.Generator().manual_seed(seed)
@@ -162,20 +170,22 @@ def _forward_worker(n_outputs: int, rows: int, m: int, seconds: float, seed: int
     obs = torch.randint(0, 256, (rows, m, 84, 84, 4), generator=gen, dtype=torch.uint8)
     with torch.inference_mode():  # uint8 frames go in as the worker passes them (the net scales its patches)
         policy.act(weights, obs.to(device)).cpu()  # warm-up
-        n, t0 = 0, time.perf_counter()
+        n, t0, cpu0 = 0, time.perf_counter(), time.process_time()
         while time.perf_counter() - t0 < seconds:
             policy.act(weights, obs.to(device)).cpu()  # input upload and action download included
             n += rows * m
-    return n, time.perf_counter() - t0
+    return n, time.perf_counter() - t0, time.process_time() - cpu0
 
 
-def forward_limit(n_outputs: int, workers: int, seconds: float, rows: int, m: int, device: str = "cpu") -> float:
-    """Observations forwarded per second over all workers (on a GPU: one process, all workers' rows at once)."""
+def forward_limit(n_outputs: int, workers: int, seconds: float, rows: int, m: int,
+                  device: str = "cpu") -> tuple[float, float]:
+    """Observations forwarded per wall second and per CPU second, over all workers (on a GPU: one process,
+    all workers' rows at once)."""
     if device != "cpu":
-        n, s = _forward_worker(n_outputs, workers * rows, m, seconds, 0, device)
-        return n / s
+        n, s, cpu = _forward_worker(n_outputs, workers * rows, m, seconds, 0, device)
+        return n / s, n / cpu
     out = _parallel(_forward_worker, [(n_outputs, rows, m, seconds, i) for i in range(workers)])
-    return sum(n / s for n, s in out)
+    return sum(n / s for n, s, _ in out), sum(n / cpu for n, _, cpu in out)
 
 
 # (c) deepga end to end -----------------------------------------------------------------------------------------
@@ -239,7 +249,7 @@ def end_to_end(args) -> dict:
 
 # (d) the naive baseline ----------------------------------------------------------------------------------------
 
-def _naive_worker(game: str, seconds: float, seed: int) -> tuple[int, float]:
+def _naive_worker(game: str, seconds: float, seed: int) -> tuple[int, float, float]:
     """Gymnasium single env with its own wrappers; a fresh torch module per individual, one forward per step."""
     import ale_py
     import gymnasium as gym
@@ -251,7 +261,7 @@ def _naive_worker(game: str, seconds: float, seed: int) -> tuple[int, float]:
     env = FrameStackObservation(AtariPreprocessing(env, noop_max=30, frame_skip=4, screen_size=84), 4)
     arch = atari_large(n_outputs=int(env.action_space.n))
     rng = np.random.default_rng(seed)
-    frames, t0, episode = 0, time.perf_counter(), 0
+    frames, t0, cpu0, episode = 0, time.perf_counter(), time.process_time(), 0
     while time.perf_counter() - t0 < seconds:
         net = module_from_flat(arch, (rng.standard_normal(arch.n_params, dtype=np.float32) * 0.05))
         obs, info = env.reset(seed=seed * 10**6 + episode)
@@ -265,12 +275,13 @@ def _naive_worker(game: str, seconds: float, seed: int) -> tuple[int, float]:
             done = term or trunc
         frames += int(info["episode_frame_number"])
     env.close()
-    return frames, time.perf_counter() - t0
+    return frames, time.perf_counter() - t0, time.process_time() - cpu0
 
 
-def naive(game: str, workers: int, seconds: float) -> float:
+def naive(game: str, workers: int, seconds: float) -> tuple[float, float]:
+    """Game frames per wall second and per CPU second, over all processes."""
     out = _parallel(_naive_worker, [(game, seconds, i + 1) for i in range(workers)])
-    return sum(f / s for f, s in out)
+    return sum(f / s for f, s, _ in out), sum(f / cpu for f, _, cpu in out)
 
 
 # ----------------------------------------------------------------------------------------------------------------
@@ -302,32 +313,37 @@ def main() -> None:
     print(f"machine: {_machine()}; {w} worker processes; load average before {os.getloadavg()[0]:.2f}")
     print(f"net: atari-large ({atari_large(n_outputs=n_outputs).n_params:,} parameters), {args.game}, {SLOTS} slots per worker")
     a = b = c = d = None
-    rows = play_rows(atari_large(n_outputs=n_outputs), args.device, SLOTS)
-    runs: dict[str, list[float]] = {k: [] for k in ("snapshot", "vector", "fwd", "wide", "shared", "naive")}
+    arch = atari_large(n_outputs=n_outputs)
+    rows = play_rows(arch, args.device, SLOTS)
+    with one_torch_thread():  # as the workers decide it
+        shared_m = BatchedPolicy(arch, args.device).shared_rows(max(1, args.group))
+    print(f"settings chosen on this machine: {_settings(arch, rows, shared_m, args.device)}")
+    runs: dict[str, list[tuple[float, float]]] = {k: [] for k in ("snapshot", "vector", "fwd", "wide", "shared", "naive")}
     steal = {}
     for _ in range(args.repeats):  # the limits in turns, so a noisy minute hits one round, not one part
         if "a" not in skip:
             t0 = _cpu_times()
             for kind, rate in emulator_limit(args.game, w, args.seconds).items():
-                runs[kind].append(rate)
+                runs[kind].append((rate, rate))
             steal.setdefault("a", []).append(_steal_since(t0))
         if "b" not in skip:
             t0 = _cpu_times()
             runs["fwd"].append(forward_limit(n_outputs, w, args.seconds, rows, 1, args.device))
             if rows != SLOTS:
                 runs["wide"].append(forward_limit(n_outputs, w, args.seconds, SLOTS, 1, args.device))
-            runs["shared"].append(forward_limit(n_outputs, w, args.seconds, rows, 8, args.device))
+            if shared_m > 1:
+                runs["shared"].append(forward_limit(n_outputs, w, args.seconds, rows, shared_m, args.device))
             steal.setdefault("b", []).append(_steal_since(t0))
         if "d" not in skip:
             t0 = _cpu_times()
             runs["naive"].append(naive(args.game, w, args.seconds))
             steal.setdefault("d", []).append(_steal_since(t0))
 
-    def best(key: str) -> float:
-        return max(runs[key])
+    def best(key: str, cpu: bool = False) -> float:
+        return max(r[cpu] for r in runs[key])
 
     def each(key: str) -> str:
-        return "/".join(f"{v:,.0f}" for v in runs[key])
+        return "/".join(f"{v:,.0f}" for v, _ in runs[key])
 
     if "a" not in skip:
         a = max(best("snapshot"), best("vector"))
@@ -337,20 +353,26 @@ def main() -> None:
     if "b" not in skip:
         fwd = best("fwd")
         b = fwd * FRAMES_PER_STEP
-        wide = best("wide") if runs["wide"] else fwd
-        shared = best("shared")
         where = f"{w} processes x 1 thread" if args.device == "cpu" else args.device
-        print(f"(b) forward limit, {where}, {rows} individuals in play per worker (deepga's `play_rows`) x M=1:"
-              f" {fwd:,.0f} forwards/s = {b:,.0f} game frames/s; {SLOTS} individuals per worker {wide:,.0f}/s"
-              f" ({fwd / wide:.2f}x slower); with M=8 episodes per individual {shared:,.0f} observations/s"
-              f" ({shared / fwd:.2f}x) (rounds {each('fwd')}; {', '.join(steal['b'])})")
+        line = (f"(b) forward limit, {where}, {rows} individual{'s' if rows > 1 else ''} in play per worker"
+                f" (`play_rows`) x M=1: {fwd:,.0f} forwards/s = {b:,.0f} game frames/s"
+                f" ({best('fwd', cpu=True):,.0f} per CPU second; rounds {each('fwd')}; {', '.join(steal['b'])})")
+        if runs["wide"]:
+            wide = best("wide")
+            line += (f"; {SLOTS} individuals per worker {wide:,.0f}/s, {_relative(wide, fwd)} than the chosen"
+                     f" {rows}")
+        if runs["shared"]:
+            shared = best("shared")
+            line += (f"; {shared_m} episodes per individual sharing its forward {shared:,.0f} observations/s"
+                     f" ({shared / fwd:.2f}x)")
+        print(line)
     combined = 1 / (1 / a + 1 / b) if a and b else None
     if combined:
-        print(f"    combined limit 1 / (1/a + 1/b) = {combined:,.0f} game frames/s")
+        print(f"    ceiling (combined limit) 1 / (1/a + 1/b) = {combined:,.0f} game frames/s")
     if "d" not in skip:
         d = best("naive")
         print(f"(d) naive baseline, gymnasium env + one torch module forward per step, {w} processes: {d:,.0f} game frames/s"
-              f" (rounds {each('naive')}; {', '.join(steal['d'])})")
+              f" ({best('naive', cpu=True):,.0f} per CPU second; rounds {each('naive')}; {', '.join(steal['d'])})")
     if "c" not in skip:
         t0 = _cpu_times()
         r = end_to_end(args)
@@ -360,21 +382,40 @@ def main() -> None:
               f" ({r['overall']:,.0f} including start-up); generations {r['frames']} frames in {r['gen_s']} s;"
               f" worker private memory peak {r['worker_mb']:,.0f} MB ({_steal_since(t0)})")
     print(f"load average after {os.getloadavg()[0]:.2f}")
-    print("summary (targets of issue 4 in brackets):")
+    print("summary (targets in brackets: issue 25's ratios, issue 4's per-core and memory figures):")
     if c:
-        print(f"  end to end per core: {c / w:,.0f} game frames/s = {c / w / PAPER_PER_CORE:.2f}x the paper's ~360 [>= 4x]")
-        if combined:
-            print(f"  efficiency (c) / (1/(1/a + 1/b)): {c / combined:.2f} [>= 0.85]")
         if d:
-            print(f"  speedup over the naive baseline (c) / (d): {c / d:.1f}x [>= 4x]")
+            print(f"  (c) / (d), over the naive baseline: {c / d:.2f}x [>= 1.2x; issue 4 asked 4x]")
+        if combined:
+            print(f"  (c) / ceiling, efficiency: {c / combined:.2f} [>= 0.9]")
+        print(f"  end to end per core: {c / w:,.0f} game frames/s = {c / w / PAPER_PER_CORE:.2f}x the paper's ~360 [>= 4x]")
         print(f"  memory per worker beyond the shared noise table: {r['worker_mb'] / 1024:.2f} GB [<= 1.5 GB]")
         if a and args.device != "cpu":
             print(f"  GPU: end to end / emulator-only rate: {c / a:.2f} [>= 0.85]")
     if combined:  # what no evaluator here can beat: it emulates every frame and forwards every step
         limit = combined if args.device == "cpu" else min(a, b)  # a GPU forwards while the CPUs emulate
         print(f"  ceilings here, from (a) and (b): per core {limit / w:,.0f} = {limit / w / PAPER_PER_CORE:.2f}x the paper"
-              + (f"; over the naive baseline {limit / d:.1f}x (the emulator alone: {a / d:.1f}x)" if d else ""))
+              + (f"; over the naive baseline {limit / d:.2f}x (the emulator alone: {a / d:.2f}x)" if d else ""))
 
+
+def _relative(rate: float, base: float) -> str:
+    """'1.16x faster' or '1.16x slower': the ratio always >= 1, the word saying which way."""
+    return f"{rate / base:.2f}x faster" if rate >= base else f"{base / rate:.2f}x slower"
+
+
+def _settings(arch, rows: int, shared_m: int, device: str) -> str:
+    """The speed settings deepga picked here, and what the calibration measured."""
+    if device != "cpu":
+        return f"{device}: every slot in play; up to {shared_m} episodes per shared forward"
+    found = calibrate.entry(arch)
+    measured = ""
+    if found is not None:
+        per = ", ".join(f"K={k} {1e3 * s:.2f}" for k, s in sorted(found["seconds"].items(), key=lambda kv: int(kv[0])))
+        measured = (f" (calibrated {found['measured']} with {found['threads']} threads, CPU ms per individual"
+                    f" forward: {per}; `deepga train --recalibrate` measures again)")
+    return (f"{rows} individual{'s' if rows > 1 else ''} in play per worker{measured}; up to {shared_m} episodes"
+            f" of one individual per forward (`shared_rows`); 1 torch thread per worker;"
+            f" CPU kernels {torch.backends.cpu.get_cpu_capability()}")
 
 if __name__ == "__main__":
     main()
