@@ -159,8 +159,8 @@ class BatchedPolicy:
             weights: float32 (K, n_params), row k the flat vector of individual k.
             obs: float32 (K, M, *arch.input_shape); images NHWC in [0, 1], or
                 the uint8 images themselves, taken as `obs_to_input` would
-                scale them (same bits; the first conv gathers its patches
-                before converting, 4x less data to move).
+                scale them (same bits; the first conv scales them itself,
+                so the worker moves uint8 frames, 4x less data).
 
         Returns:
             float32 (K, M, n_outputs): row [k, m] is individual k on observation m.
@@ -255,8 +255,8 @@ def _conv(x: torch.Tensor, w: torch.Tensor, b: torch.Tensor, step: _Step, K: int
     """One conv for K individuals: NHWC (K*M, H, W, C) -> (K*M, Ho, Wo, O) by im2col and baddbmm."""
     k, s = step.kernel, step.stride
     top, bottom, left, right = step.pads
-    if x.dtype == torch.uint8:  # raw images: scaled elementwise as obs_to_input scales them, before the patches
-        x = _scale_uint8(x)  # repeat each pixel (k/s)^2 times: 4x fewer divisions than scaling the patches
+    if x.dtype == torch.uint8:  # raw images: scaled elementwise as obs_to_input scales them (the same bits)
+        x = _scale_uint8(x)  # before the patches, which repeat a pixel (k/s)^2 times: 4x fewer divisions for 8x8/4
     if step.pads != (0, 0, 0, 0):
         x = F.pad(x, (0, 0, left, right, top, bottom))  # explicit, so SAME may be asymmetric
     else:
