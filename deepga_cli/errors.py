@@ -34,6 +34,18 @@ class NoiseTableMismatchError(NoiseTableError):
     """A genome names a noise table other than the one supplied."""
 
 
+class NoiseTableDamagedError(NoiseTableError):
+    """Table bytes do not match the block digests recorded when the table was built."""
+
+
+class NoiseTableTooLargeError(NoiseTableError):
+    """A genome names a table larger than deepga builds without being asked (--max-table-gb)."""
+
+
+class NonFiniteWeightsError(DeepgaError):
+    """Decoding a genome gives an inf or NaN weight (its sigmas overflow float32)."""
+
+
 class RunFolderError(DeepgaError):
     """A run folder that cannot be created, resumed or written."""
 
@@ -48,6 +60,22 @@ class EnvError(DeepgaError):
 
 class ClusterError(DeepgaError):
     """A Ray cluster that cannot be reached, refuses the connection or keeps losing its workers."""
+
+
+class WeightsFileError(DeepgaError):
+    """An HDF5 weights file that is not a deepga export, is damaged, or fails its checksum."""
+
+
+class WeightsOutsideFileError(WeightsFileError):
+    """An HDF5 file that would make the reader open other files (links, virtual or external storage)."""
+
+
+class WeightsLayoutError(WeightsFileError):
+    """An HDF5 attribute or dataset of the wrong kind, type or shape for the file's architecture."""
+
+
+class WeightsChecksumError(WeightsFileError):
+    """HDF5 weights that do not hash to their params_sha256, or are not finite."""
 
 
 class SeedListError(DeepgaError):
@@ -111,3 +139,4 @@ class DgaSeedRangeError(DgaError):
 
 class DgaArchitectureError(DgaError):
     """The architecture description is unknown or inconsistent."""
+

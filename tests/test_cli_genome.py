@@ -213,14 +213,19 @@ def test_noise_build_info_verify(run, tmp_path):
     assert "sha256" in run("noise", "info", "--length", 300_000, "--cache-dir", c).stdout
     r = run("noise", "verify", "--length", 300_000, "--cache-dir", c)
     assert r.exit_code == 0 and f"OK, sha256 {expected.sha256}" in r.stdout
-    # a byte flipped where no probe looks: only verify sees it
+    assert info["fully_verified"] and info["blocks"] == info["blocks_verified"] == 2
+    # a byte flipped where no probe looks: info, build and verify all see it (info and build used to say all was well)
     path = c / "noise" / NoiseSpec(length=300_000).filename
     offset = noise_mod._probe_offsets(1_200_000)[3] + noise_mod.PROBE_BYTES + 1
     data = bytearray(path.read_bytes())
     data[offset] ^= 1
     path.write_bytes(bytes(data))
-    assert run("noise", "info", "--length", 300_000, "--cache-dir", c).exit_code == 0
-    assert_one_error_line(run("noise", "verify", "--length", 300_000, "--cache-dir", c), "SHA-256 is", "--force")
+    fix = f"deepga noise build --seed 123 --length 300000 --cache-dir {c} --force"
+    for cmd in ("info", "build"):
+        assert_one_error_line(run("noise", cmd, "--length", 300_000, "--cache-dir", c), str(path), "(block 0 of 2)", fix)
+    r = run("noise", "info", "--length", 300_000, "--cache-dir", c, "--no-verify", "--json")
+    assert r.exit_code == 0 and not json.loads(r.stdout)["fully_verified"]
+    assert_one_error_line(run("noise", "verify", "--length", 300_000, "--cache-dir", c), "SHA-256 is", fix)
     r = run("noise", "build", "--length", 300_000, "--cache-dir", c, "--force")
     assert r.exit_code == 0 and run("noise", "verify", "--length", 300_000, "--cache-dir", c).exit_code == 0
 

@@ -7,8 +7,9 @@ import shutil
 
 import numpy as np
 import pytest
+import xxhash
 
-from deepga_cli.errors import NoiseTableError, NoiseTableMismatchError
+from deepga_cli.errors import NoiseTableDamagedError, NoiseTableError, NoiseTableMismatchError
 from deepga_cli.genome import noise as noise_mod
 from deepga_cli.genome.noise import NoiseIdentity, NoiseSpec, NoiseTable, generate, open_for
 
@@ -82,10 +83,14 @@ def test_identity_and_sha256_are_stable(table, tmp_path_factory):
     assert not table.data.flags.writeable
 
 
-def test_identity_file_records_identity_and_probes(small):
+def test_identity_file_records_identity_probes_and_block_digests(small):
     meta = json.loads(small.with_suffix(".json").read_text())
-    assert set(meta) == {"generator", "seed", "length", "sha256", "probe_sha256"}
-    assert meta["length"] == SMALL
+    assert set(meta) == {"generator", "seed", "length", "sha256", "probe_sha256", "block_hash", "block_bytes",
+                         "block_digests"}
+    assert meta["length"] == SMALL and meta["block_hash"] == "xxh3_128" and meta["block_bytes"] == 1 << 20
+    raw = small.read_bytes()
+    assert meta["block_digests"] == [xxhash.xxh3_128_hexdigest(raw[i : i + (1 << 20)]) for i in range(0, len(raw), 1 << 20)]
+    assert len(meta["block_digests"]) == 2  # 1.2 MB: one full block and a partial one
 
 
 def test_truncated_cache_file_is_refused(small):
@@ -95,11 +100,12 @@ def test_truncated_cache_file_is_refused(small):
         NoiseTable.open_file(small)
 
 
-def test_byte_altered_inside_a_probe_block_is_refused(small):
+def test_byte_altered_inside_a_probe_block_is_refused_when_read(small):
     offset = noise_mod._probe_offsets(SMALL * 4)[5] + 100
     _flip(small, offset)
-    with pytest.raises(NoiseTableError, match="fails its probe hash"):
-        NoiseTable.open_file(small)
+    t = NoiseTable.open_file(small)
+    with pytest.raises(NoiseTableDamagedError, match=r"bytes 0 to 1,048,576 \(block 0 of 2\) do not match the digest"):
+        t.window(offset // 4, 1)
 
 
 def test_missing_identity_file_is_refused(small):
@@ -134,7 +140,7 @@ def test_genome_naming_another_table_is_refused(small, table):
 
 
 def test_missing_table_is_not_built_when_told_not_to(tmp_path):
-    with pytest.raises(NoiseTableError, match="is not built; build it with `deepga noise build`"):
+    with pytest.raises(NoiseTableError, match="is not built; build it with `deepga noise build --seed 123 --length 1000 --cache-dir "):
         NoiseTable.open(NoiseSpec(length=1000), cache_dir=tmp_path, build_missing=False)
 
 

@@ -17,8 +17,24 @@ def console(quiet: bool = False) -> Console:
     return Console(quiet=quiet, highlight=False, soft_wrap=True)
 
 
+MAX_TABLE_GB = "deepga.max_table_gb"  # where --max-table-gb leaves its value (click's ctx.meta)
+
+
+def _keep_max_table_gb(ctx, param, value):
+    ctx.meta[MAX_TABLE_GB] = value
+
+
 def noise_options(f):
-    """--cache-dir and --noise-file, the two ways to point at the noise table."""
+    """--cache-dir and --noise-file, the two ways to point at the noise table, and --max-table-gb."""
+    f = click.option(
+        "--max-table-gb",
+        type=click.FloatRange(min=0),
+        default=noise_mod.DEFAULT_MAX_TABLE_GB,
+        show_default=True,
+        expose_value=False,
+        callback=_keep_max_table_gb,
+        help="Build a missing table the genome names only up to this size (GB); past it, build it with `deepga noise build`.",
+    )(f)
     f = click.option(
         "--noise-file",
         type=click.Path(exists=True, dir_okay=False, path_type=Path),
@@ -50,8 +66,10 @@ def build_progress(con: Console):
 
 
 def open_table(identity, cache_dir, noise_file, con):
-    """The table a genome names, built into the cache on first use."""
-    return noise_mod.open_for(identity, cache_dir, noise_file, progress=build_progress(con))
+    """The table a genome names, built into the cache on first use if at most --max-table-gb."""
+    ctx = click.get_current_context(silent=True)
+    limit = ctx.meta.get(MAX_TABLE_GB, noise_mod.DEFAULT_MAX_TABLE_GB) if ctx is not None else noise_mod.DEFAULT_MAX_TABLE_GB
+    return noise_mod.open_for(identity, cache_dir, noise_file, progress=build_progress(con), max_table_gb=limit)
 
 
 def print_json(obj) -> None:

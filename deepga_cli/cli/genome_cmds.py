@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import hashlib
 import time
+from contextlib import contextmanager
 from pathlib import Path
 
 import click
@@ -13,7 +14,9 @@ from deepga_cli.genome import compact, dga, export
 from deepga_cli.genome.atomic import write_atomic
 from deepga_cli.genome.decode import decode
 from deepga_cli.genome.genome import sigma_runs
-from deepga_cli.genome.noise import GENERATOR, PAPER_LENGTH, PAPER_SEED, NoiseSpec, NoiseTable, build, default_cache_dir
+from deepga_cli.errors import NoiseTableError, NonFiniteWeightsError
+from deepga_cli.genome.noise import (GENERATOR, PAPER_LENGTH, PAPER_SEED, NoiseSpec, NoiseTable, build, cache_path,
+                                     verify_file)
 
 GENOME_FILE = click.Path(exists=True, dir_okay=False, path_type=Path)
 
@@ -32,11 +35,21 @@ def decode_cmd(genome, output, fmt, cache_dir, noise_file, quiet):
     fmt = fmt or ("npz" if output.suffix == ".npz" else "h5")
     table = open_table(gf.noise, cache_dir, noise_file, con)
     t0 = time.perf_counter()
-    theta = decode(gf.genome, gf.arch, table)
+    with _naming(genome):
+        theta = decode(gf.genome, gf.arch, table)
     seconds = time.perf_counter() - t0
     attrs = export.export(output, gf, theta, hashlib.sha256(data).hexdigest(), fmt)
     con.print(f"decoded {genome} ({len(gf.genome)} mutations, {theta.size:,} parameters) in {seconds:.2f} s")
     con.print(f"wrote {output} ({fmt}); params_sha256 {attrs['params_sha256']}")
+
+
+@contextmanager
+def _naming(path):
+    """Put the genome file in front of a NonFiniteWeightsError (decoding knows no file names)."""
+    try:
+        yield
+    except NonFiniteWeightsError as e:
+        raise NonFiniteWeightsError(f"{path}: {e}") from None
 
 
 def genome_summary(path: Path, data: bytes, obj) -> dict:
@@ -132,7 +145,8 @@ def compress_cmd(genome, output, strip_meta, cache_dir, noise_file, as_json, qui
     gf = dga.expect_genome(dga.loads(data, str(genome)), str(genome))
     table = open_table(gf.noise, cache_dir, noise_file, con)
     out = compact.compress(gf, strip_meta)
-    sha = compact.check_lossless(gf, out, table)
+    with _naming(genome):
+        sha = compact.check_lossless(gf, out, table)
     write_atomic(output, out)
     weights = 4 * gf.arch.n_params
     s = {"input": str(genome), "output": str(output), "input_bytes": len(data), "output_bytes": len(out),
@@ -162,8 +176,10 @@ def _spec_options(f):
     return f
 
 
-def _path(spec, cache_dir) -> Path:
-    return Path(cache_dir or default_cache_dir()) / "noise" / spec.filename
+def _verified_line(table: NoiseTable, seconds: float) -> str:
+    done, total = table.blocks_verified
+    return (f"all {total:,} blocks of {table.block_bytes >> 20} MiB match their digests (checked now, {seconds:.2f} s)"
+            if done == total else f"{done:,} of {total:,} blocks checked against their digests")
 
 
 @noise_group.command("build")
@@ -173,10 +189,13 @@ def noise_build(length, seed, cache_dir, force):
     """Build the noise table into the cache (the paper's: 250M floats, 1 GB, ~10-30 s)."""
     con = console()
     spec = NoiseSpec(GENERATOR, seed, length)
-    path = _path(spec, cache_dir)
+    path = cache_path(spec, cache_dir)
     if path.exists() and not force:
         table = NoiseTable.open_file(path)
-        con.print(f"{path} is already built ({table.identity.short()}); --force rebuilds it")
+        t0 = time.perf_counter()
+        table.verify_blocks()
+        con.print(f"{path} is already built ({table.identity.short()}; {_verified_line(table, time.perf_counter() - t0)});"
+                  " --force rebuilds it")
         return
     t0 = time.perf_counter()
     identity = build(spec, path, build_progress(con))
@@ -185,30 +204,42 @@ def noise_build(length, seed, cache_dir, force):
 
 @noise_group.command("info")
 @_spec_options
+@click.option("--no-verify", is_flag=True, help="Skip checking every block against its digest (then reported as unverified).")
 @click.option("--json", "as_json", is_flag=True, help="Print machine-readable JSON.")
-def noise_info(length, seed, cache_dir, as_json):
-    """Print a cached table's identity and SHA-256 (checks size and probes)."""
+def noise_info(length, seed, cache_dir, no_verify, as_json):
+    """Print a cached table's identity and SHA-256, after checking every block against its digest."""
     spec = NoiseSpec(GENERATOR, seed, length)
-    path = _path(spec, cache_dir)
     table = NoiseTable.open(spec, cache_dir, build_missing=False)
-    out = dict(table.identity.to_json(), path=str(path), bytes=len(table) * 4)
+    t0 = time.perf_counter()
+    if not no_verify:
+        table.verify_blocks()
+    seconds = time.perf_counter() - t0
+    done, total = table.blocks_verified
+    out = dict(table.identity.to_json(), path=str(table.path), bytes=len(table) * 4, blocks=total,
+               block_bytes=table.block_bytes, blocks_verified=done, fully_verified=done == total,
+               verify_s=None if no_verify else round(seconds, 3))
     if as_json:
         print_json(out)
     else:
         con = console()
-        con.print(f"{path}\n  generator {out['generator']}\n  seed      {out['seed']}\n  length    {out['length']:,}"
-                  f" ({out['bytes']:,} bytes)\n  sha256    {out['sha256']}")
+        con.print(f"{table.path}\n  generator {out['generator']}\n  seed      {out['seed']}\n  length    {out['length']:,}"
+                  f" ({out['bytes']:,} bytes)\n  sha256    {out['sha256']}\n  verified  {_verified_line(table, seconds)}")
 
 
 @noise_group.command("verify")
 @_spec_options
 def noise_verify(length, seed, cache_dir):
-    """Re-hash a cached table fully and compare with its recorded SHA-256."""
+    """Re-hash a cached table fully against its SHA-256 (and add block digests to a table an older deepga built)."""
     spec = NoiseSpec(GENERATOR, seed, length)
-    table = NoiseTable.open(spec, cache_dir, build_missing=False)
+    path = cache_path(spec, cache_dir)
+    if not path.exists():
+        raise NoiseTableError(f"noise table {path} is not built; build it with `deepga noise build`")
+    con = console()
     t0 = time.perf_counter()
-    sha = table.verify()
-    console().print(f"{table.path}: OK, sha256 {sha} ({time.perf_counter() - t0:.1f} s)")
+    identity, wrote = verify_file(path)
+    con.print(f"{path}: OK, sha256 {identity.sha256} ({time.perf_counter() - t0:.1f} s)")
+    if wrote:
+        con.print(f"  wrote its block digests to {path.with_suffix('.json')} (they were missing or stale)")
 
 
 COMMANDS = [decode_cmd, info_cmd, compress_cmd, noise_group]

@@ -15,7 +15,6 @@ genome and seed both give the same scores (tests/test_eval.py).
 
 from __future__ import annotations
 
-import json
 import multiprocessing as mp
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from concurrent.futures.process import BrokenProcessPool
@@ -31,11 +30,11 @@ from deepga_cli.engine.seeding import episode_seeds
 from deepga_cli.engine.strategies import Task
 from deepga_cli.engine.worker import Episode, EpisodeRunner, check_device, one_torch_thread
 from deepga_cli.envs import EnvSpec, env_info, resolve_env
-from deepga_cli.errors import ConfigError, DeepgaError
+from deepga_cli.errors import ConfigError, DeepgaError, WeightsFileError  # noqa: F401 (WeightsFileError: raised by load_net)
 from deepga_cli.genome.arch import Architecture
 from deepga_cli.genome.decode import decode
 from deepga_cli.genome.dga import GenomeFile
-from deepga_cli.genome.export import load_h5, params_sha256
+from deepga_cli.genome.export import H5_SIGNATURE, read_h5
 from deepga_cli.genome.noise import NoiseTable
 
 TEST_MAX_FRAMES = 400_000  # the paper's cap of a final Atari test episode, in game frames
@@ -49,15 +48,9 @@ def test_max_frames(spec: EnvSpec) -> int:
     from deepga_cli.envs import FAMILIES
 
     return TEST_MAX_FRAMES if spec.family == "atari" else FAMILIES[spec.family].default_max_frames
-H5_SIGNATURE = b"\x89HDF\r\n\x1a\n"  # the first 8 bytes of an HDF5 file without a user block (h5py writes none)
 H5_SUFFIXES = (".h5", ".hdf5")  # names `deepga decode` writes; other files are read as .dga unless HDF5 inside
-H5_REQUIRED = ("architecture", "env_id", "env_profile", "params_sha256")  # root attributes eval needs
 
 Progress = Callable[[int, int], None]  # (episodes done, episodes in all)
-
-
-class WeightsFileError(DeepgaError):
-    """An HDF5 file that is not a deepga export, or whose weights fail their checksum."""
 
 
 @dataclass(frozen=True)
@@ -108,51 +101,14 @@ def is_h5(path) -> bool:
 
 
 def load_net(path) -> Net:
-    """An HDF5 file `deepga decode` wrote, its weights checked against their params_sha256.
+    """An HDF5 file `deepga decode` wrote, read by `export.read_h5` (which trusts nothing in it).
 
     Raises:
-        WeightsFileError: not HDF5, not a deepga export (a root attribute or
-            a tensor missing), or the weights do not hash to params_sha256.
+        WeightsFileError: not HDF5, not a deepga export, reaching outside
+            itself, or weights that fail their params_sha256.
     """
-    import h5py
-
-    path = Path(path)
-    fix = f"write one with `deepga decode GENOME.dga -o {path.name}`"
-    with open(path, "rb") as f:
-        signed = f.read(len(H5_SIGNATURE)) == H5_SIGNATURE
-    if not signed:
-        raise WeightsFileError(f"{path}: not an HDF5 file (it does not start with the HDF5 signature); {fix}")
-    try:
-        with h5py.File(path, "r") as f:
-            attrs = {k: (v.decode() if isinstance(v, bytes) else v) for k, v in f.attrs.items()}
-            missing = [a for a in H5_REQUIRED if a not in attrs]
-            if missing:
-                raise WeightsFileError(f"{path}: not a deepga export: root attribute(s) {', '.join(missing)} missing; {fix}")
-            try:
-                arch_json = json.loads(attrs["architecture"])
-            except (TypeError, ValueError) as e:
-                raise WeightsFileError(f"{path}: not a deepga export: its architecture attribute is not JSON ({e}); {fix}") from None
-            arch = Architecture.from_json(arch_json)
-            bad = [t.name for t in arch.tensors() if t.name not in f or tuple(f[t.name].shape) != tuple(t.shape)]
-            if bad:
-                raise WeightsFileError(f"{path}: not a deepga export: tensor(s) {', '.join(bad)} of its {arch.name}"
-                                       f" architecture missing or misshapen; {fix}")
-            norm = None
-            if "obs_norm" in f:
-                norm = (np.asarray(f["obs_norm/mean"], np.float32), np.asarray(f["obs_norm/std"], np.float32))
-        arch, theta, attrs = load_h5(path)
-    except WeightsFileError:
-        raise
-    except (KeyError, ValueError, DeepgaError) as e:  # a malformed architecture, half an obs_norm
-        raise WeightsFileError(f"{path}: not a deepga export: {e}; {fix}") from None
-    except OSError as e:
-        raise WeightsFileError(f"{path}: cannot read it as HDF5 ({e}); {fix}") from None
-    actual = params_sha256(theta)
-    if actual != attrs["params_sha256"]:
-        raise WeightsFileError(f"{path}: the weights do not match their checksum: params_sha256 attribute"
-                               f" {str(attrs['params_sha256'])[:16]}..., weights hash to {actual[:16]}...;"
-                               " the file was altered or damaged: decode the genome again with `deepga decode`")
-    return Net(arch, theta, {"id": str(attrs["env_id"]), "profile": str(attrs["env_profile"])}, norm)
+    w = read_h5(path)
+    return Net(w.arch, w.theta, {"id": str(w.attrs["env_id"]), "profile": str(w.attrs["env_profile"])}, w.obs_norm)
 
 
 def decode_net(gf: GenomeFile, table: NoiseTable) -> Net:

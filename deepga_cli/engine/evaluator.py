@@ -130,7 +130,8 @@ def _worker_main(wid: int, setup: WorkerSetup, ctrl, tasks_q, results_q) -> None
             results_q.put(("done", wid))
         runner.close()
     except BaseException as e:  # report, don't hang the driver
-        results_q.put(("error", wid, f"{type(e).__name__}: {e}", traceback.format_exc()))
+        typed = e if isinstance(e, DeepgaError) else None  # a deliberate error (a damaged table) travels as itself
+        results_q.put(("error", wid, f"{type(e).__name__}: {e}", traceback.format_exc(), typed))
 
 
 class ProcessEvaluator:
@@ -169,6 +170,8 @@ class ProcessEvaluator:
                     ) from None
                 continue
             if msg[0] == "error":
+                if msg[4] is not None:
+                    raise msg[4]
                 raise EvaluatorError(f"evaluation worker {msg[1]} failed: {msg[2]}\n{msg[3]}")
             return msg
 

@@ -116,9 +116,9 @@ def _file_lock(path: Path):
 
 
 def node_table(identity: NoiseIdentity, cache_dir=None, data=None) -> NoiseTable:
-    """The run's table on this node: `data` from the object store, else built or mapped from the node's cache."""
+    """The run's table on this node: `data` (the driver's NoiseTable) from the object store, else built or mapped from the node's cache."""
     if data is not None:
-        table = NoiseTable(data, identity)  # the driver's own table, checked there
+        table = data  # unpickled with no block verified: this actor checks each block it reads
     else:
         folder = Path(cache_dir or default_cache_dir())
         with _file_lock(folder / "noise" / (identity.spec.filename + ".lock")):
@@ -199,7 +199,7 @@ class RayEvaluator:
         self._data_ref = None
         if table_mode == "object-store":
             table = table if table is not None else NoiseTable.open_file(Path(setup.noise_path))
-            self._data_ref = self.ray.put(table.data)
+            self._data_ref = self.ray.put(table)  # the array travels zero-copy, with its block digests
         self.actors: list[_Actor] = []
         self._starting: dict = {}  # ready ref -> actor not yet started
         self.generation = 0

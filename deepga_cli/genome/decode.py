@@ -9,6 +9,10 @@ and CUDA give the same bytes (DESIGN.md invariant 1).
 loop) but walks the vector in cache-sized blocks, applying every mutation to
 a block while it sits in cache, so only the noise streams from memory.
 `ParentCache` keeps decoded parents so an offspring costs one vector add.
+
+Noise is read only through `NoiseTable.window(s)`, which verify every block
+on first touch, and every result is checked to be finite before it is
+returned (NonFiniteWeightsError: finite sigmas can still overflow float32).
 """
 
 from __future__ import annotations
@@ -21,7 +25,7 @@ from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
 
-from deepga_cli.errors import DgaSeedRangeError
+from deepga_cli.errors import DgaSeedRangeError, NonFiniteWeightsError
 from deepga_cli.genome.arch import Architecture
 from deepga_cli.genome.genome import Genome
 from deepga_cli.genome.noise import NoiseTable
@@ -53,6 +57,22 @@ def check_offsets(genome: Genome, n_params: int, table: NoiseTable) -> None:
         )
 
 
+def check_finite(theta: np.ndarray, genome: Genome, arch: Architecture) -> np.ndarray:
+    """`theta` itself, or NonFiniteWeightsError naming the first inf/NaN weight and the genome's largest sigma."""
+    finite = np.isfinite(theta)
+    if finite.all():
+        return theta
+    bad = np.flatnonzero(~finite)
+    first = int(bad[0])
+    tensor = next(t.name for t in arch.tensors() if t.offset <= first < t.offset + t.size)
+    largest = max((abs(s) for s in genome.sigmas), default=0.0)
+    raise NonFiniteWeightsError(
+        f"decoding gives {bad.size:,} weight(s) that are inf or NaN (the first is {theta[first]} at index {first:,},"
+        f" in {tensor}): the genome's sigmas (largest |sigma| {largest:g}) overflow float32; such a genome has no"
+        " weights to play or export"
+    )
+
+
 def init_params(arch: Architecture, table: NoiseTable, offset: int) -> np.ndarray:
     """theta^0: the table window at `offset`, scaled per tensor; biases +0.0."""
     window = table.window(offset, arch.n_params)
@@ -78,23 +98,23 @@ def decode_naive(genome: Genome, arch: Architecture, table: NoiseTable) -> np.nd
     check_offsets(genome, arch.n_params, table)
     theta = init_params(arch, table, genome.init)
     n = arch.n_params
-    for offset, sigma in genome.mutations:
-        theta = theta + np.float32(sigma) * table.window(offset, n)
-    return theta
+    with np.errstate(over="ignore", invalid="ignore"):  # an overflow is reported by check_finite, once
+        for offset, sigma in genome.mutations:
+            theta = theta + np.float32(sigma) * table.window(offset, n)
+    return check_finite(theta, genome, arch)
 
 
-def _accumulate(theta: np.ndarray, genome: Genome, table: NoiseTable, lo: int, hi: int) -> None:
-    """Apply all mutations to ``theta[lo:hi]`` in place, block by block."""
+def _accumulate(theta: np.ndarray, muts: list[tuple[np.ndarray, np.float32]], lo: int, hi: int) -> None:
+    """Apply all mutations (verified noise windows and sigmas) to ``theta[lo:hi]`` in place, block by block."""
     tmp = np.empty(BLOCK, dtype=np.float32)
-    data = table.data
-    muts = [(o, np.float32(s)) for o, s in genome.mutations]
-    for b0 in range(lo, hi, BLOCK):
-        b1 = min(b0 + BLOCK, hi)
-        acc = theta[b0:b1]
-        t = tmp[: b1 - b0]
-        for offset, sigma in muts:
-            np.multiply(data[offset + b0 : offset + b1], sigma, out=t)
-            np.add(acc, t, out=acc)
+    with np.errstate(over="ignore", invalid="ignore"):  # per thread; an overflow is reported by check_finite
+        for b0 in range(lo, hi, BLOCK):
+            b1 = min(b0 + BLOCK, hi)
+            acc = theta[b0:b1]
+            t = tmp[: b1 - b0]
+            for eps, sigma in muts:
+                np.multiply(eps[b0:b1], sigma, out=t)
+                np.add(acc, t, out=acc)
 
 
 def _threads(threads: int | None) -> int:
@@ -119,27 +139,34 @@ def decode(genome: Genome, arch: Architecture, table: NoiseTable, threads: int |
         A new float32 array of ``arch.n_params`` values.
     """
     check_offsets(genome, arch.n_params, table)
+    n, k = arch.n_params, _threads(threads)
+    windows = table.windows((genome.init,) + genome.offsets, n, threads=k)  # verifies what the decode reads
     theta = init_params(arch, table, genome.init)
     if not len(genome):
-        return theta
-    n, k = arch.n_params, _threads(threads)
+        return check_finite(theta, genome, arch)
+    muts = [(eps, np.float32(s)) for eps, s in zip(windows[1:], genome.sigmas)]
     # Split into k contiguous spans of whole blocks; each thread owns one.
     per = -(-n // (k * BLOCK)) * BLOCK
     spans = [(lo, min(lo + per, n)) for lo in range(0, n, per)]
     if len(spans) == 1:
-        _accumulate(theta, genome, table, 0, n)
+        _accumulate(theta, muts, 0, n)
     else:
         with ThreadPoolExecutor(len(spans)) as pool:
-            list(pool.map(lambda s: _accumulate(theta, genome, table, *s), spans))
-    return theta
+            list(pool.map(lambda s: _accumulate(theta, muts, *s), spans))
+    return check_finite(theta, genome, arch)
 
 
 def mutate(parent: np.ndarray, offset: int, sigma: float, table: NoiseTable, out: np.ndarray | None = None) -> np.ndarray:
     """``parent + float32(sigma * table[offset:offset+N])`` in one pass, into `out` if given."""
     n = parent.shape[0]
     out = np.empty_like(parent) if out is None else out
-    s = np.float32(sigma)
-    eps = table.data[offset : offset + n]
+    eps = table.window(offset, n)
+    with np.errstate(over="ignore", invalid="ignore"):  # ParentCache reports an overflow, once
+        return _mutate_into(out, parent, eps, np.float32(sigma))
+
+
+def _mutate_into(out: np.ndarray, parent: np.ndarray, eps: np.ndarray, s: np.float32) -> np.ndarray:
+    n = parent.shape[0]
     if np.may_share_memory(out, parent):  # in place: the product needs a scratch buffer
         tmp = np.empty(min(n, MUTATE_BLOCK), dtype=np.float32)
         for b0 in range(0, n, MUTATE_BLOCK):
@@ -174,6 +201,8 @@ def decode_torch(genome: Genome, arch: Architecture, table: NoiseTable, noise=No
     for offset, sigma in genome.mutations:
         s = torch.tensor(sigma, dtype=torch.float32, device=device)
         theta = theta + s * noise[offset : offset + n]
+    if not bool(torch.isfinite(theta).all()):
+        check_finite(theta.cpu().numpy(), genome, arch)
     return theta
 
 
@@ -215,6 +244,7 @@ class ParentCache:
         if parent is not None and parent in self._store:
             check_offsets(genome, self.arch.n_params, self.table)
             theta = mutate(self._store[parent], genome.offsets[-1], genome.sigmas[-1], self.table, out=out)
+            check_finite(theta, genome, self.arch)
         else:
             self.full_decodes += 1
             theta = decode(genome, self.arch, self.table, threads=self.threads)
