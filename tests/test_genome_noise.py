@@ -68,8 +68,12 @@ def test_shorter_table_is_a_prefix_of_a_longer_one(table):
 def test_building_in_odd_chunks_gives_the_same_stream(tmp_path, monkeypatch, table):
     # randn caches the second value of each Box-Muller pair; odd chunk sizes cross a pair.
     monkeypatch.setattr(noise_mod, "CHUNK", 1001)
+    monkeypatch.setattr(noise_mod, "BLOCK_BYTES", 4096)  # blocks that chunks cross at odd places too
     t = NoiseTable.open(NoiseSpec(length=50_000), cache_dir=tmp_path)
     assert np.array_equal(t.data.view(np.uint32), table.data[:50_000].view(np.uint32))
+    digests = json.loads(t.path.with_suffix(".json").read_text())["block_digests"]
+    assert b"".join(map(bytes.fromhex, digests)) == noise_mod.block_digests(table.data[:50_000], 4096)
+    assert len(digests) == 49 and t.blocks_verified == (49, 49)
 
 
 def test_identity_and_sha256_are_stable(table, tmp_path_factory):

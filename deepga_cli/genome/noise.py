@@ -21,8 +21,8 @@ against the SHA-256 that genomes name.
 Why xxh3 and not SHA-256 for the blocks: they guard against damage (a flipped
 bit, a truncated or swapped file); anyone able to rewrite the table can
 rewrite its ``.json`` too, so a cryptographic hash there would buy nothing but
-cost: SHA-256 runs at a tenth of xxh3's speed, about 1 s per process for the
-paper's table against 0.1-0.2 s.
+cost: SHA-256 runs at a tenth of xxh3's speed, 1-2 s per process for the
+paper's table against 0.1-0.3 s (benchmarks/noise_verify.py).
 """
 
 from __future__ import annotations
@@ -204,14 +204,16 @@ def _meta_bytes(identity: NoiseIdentity, probe_sha256: str, digests: bytes, bloc
 
 
 def build(spec: NoiseSpec, path: Path, progress: Progress | None = None, expect: NoiseIdentity | None = None,
-          block_bytes: int = BLOCK_BYTES) -> NoiseIdentity:
+          block_bytes: int | None = None) -> NoiseIdentity:
     """Write the table to `path` (and its ``.json``) atomically, hashing as it goes.
 
     With `expect` (the identity a genome names) nothing is kept unless the
     built table has that SHA-256: NoiseTableMismatchError instead.
+    `block_bytes`: the verified block size (default BLOCK_BYTES).
     """
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
+    block_bytes = block_bytes or BLOCK_BYTES
     rs = np.random.RandomState(spec.seed)
     h, blocks = hashlib.sha256(), _BlockHasher(block_bytes)
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=path.name + ".", suffix=".tmp")
