@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 from click.testing import CliRunner
 
-from deepga_cli.genome import noise as noise_mod
+from deepga_cli.genome import noise_digests
 from deepga_cli.genome.noise import NoiseSpec, NoiseTable
 from helpers import assert_one_error_line
 
@@ -216,7 +216,7 @@ def test_noise_build_info_verify(run, tmp_path):
     assert info["fully_verified"] and info["blocks"] == info["blocks_verified"] == 2
     # a byte flipped where no probe looks: info, build and verify all see it (info and build used to say all was well)
     path = c / "noise" / NoiseSpec(length=300_000).filename
-    offset = noise_mod._probe_offsets(1_200_000)[3] + noise_mod.PROBE_BYTES + 1
+    offset = noise_digests.probe_offsets(1_200_000)[3] + noise_digests.PROBE_BYTES + 1
     data = bytearray(path.read_bytes())
     data[offset] ^= 1
     path.write_bytes(bytes(data))

@@ -11,6 +11,7 @@ import xxhash
 
 from deepga_cli.errors import NoiseTableDamagedError, NoiseTableError, NoiseTableMismatchError
 from deepga_cli.genome import noise as noise_mod
+from deepga_cli.genome import noise_digests
 from deepga_cli.genome.noise import NoiseIdentity, NoiseSpec, NoiseTable, generate, open_for
 
 PREFIX = NoiseSpec(length=1 << 23)
@@ -105,7 +106,7 @@ def test_truncated_cache_file_is_refused(small):
 
 
 def test_byte_altered_inside_a_probe_block_is_refused_when_read(small):
-    offset = noise_mod._probe_offsets(SMALL * 4)[5] + 100
+    offset = noise_digests.probe_offsets(SMALL * 4)[5] + 100
     _flip(small, offset)
     t = NoiseTable.open_file(small)
     with pytest.raises(NoiseTableDamagedError, match=r"bytes 0 to 1,048,576 \(block 0 of 2\) do not match the digest"):
@@ -149,9 +150,9 @@ def test_missing_table_is_not_built_when_told_not_to(tmp_path):
 
 
 def test_verify_detects_a_byte_flip_outside_the_probes(small):
-    probes = noise_mod._probe_offsets(SMALL * 4)
-    offset = probes[10] + noise_mod.PROBE_BYTES + 7
-    assert all(not (p <= offset < p + noise_mod.PROBE_BYTES) for p in probes)
+    probes = noise_digests.probe_offsets(SMALL * 4)
+    offset = probes[10] + noise_digests.PROBE_BYTES + 7
+    assert all(not (p <= offset < p + noise_digests.PROBE_BYTES) for p in probes)
     _flip(small, offset)
     t = NoiseTable.open_file(small)  # the cheap checks pass ...
     with pytest.raises(NoiseTableError, match=r"SHA-256 is [0-9a-f]{16}\.\.\. but its identity says"):

@@ -24,7 +24,7 @@ from deepga_cli.cli.main import cli
 from deepga_cli.envs import env_info, resolve_env
 from deepga_cli.errors import (NoiseTableDamagedError, NoiseTableError, NoiseTableMismatchError,
                                NoiseTableTooLargeError, NonFiniteWeightsError)
-from deepga_cli.genome import dga, noise as noise_mod
+from deepga_cli.genome import dga, noise as noise_mod, noise_digests
 from deepga_cli.genome.decode import ParentCache, decode, decode_naive, decode_torch, mutate
 from deepga_cli.genome.genome import Genome
 from deepga_cli.genome.noise import NoiseIdentity, NoiseSpec, NoiseTable, generate, open_for, verify_file
@@ -54,10 +54,10 @@ def fix(cache) -> str:
 
 def flip_outside_the_probes(path, block=DAMAGED, value=None) -> int:
     """Flip a bit (or write float32 `value`) in `block` where no former probe looked; returns the float index."""
-    probes = noise_mod._probe_offsets(path.stat().st_size)
+    probes = noise_digests.probe_offsets(path.stat().st_size)
     offset = block * noise_mod.BLOCK_BYTES + 12_345 * 4
-    while any(p <= offset < p + noise_mod.PROBE_BYTES for p in probes):
-        offset += noise_mod.PROBE_BYTES
+    while any(p <= offset < p + noise_digests.PROBE_BYTES for p in probes):
+        offset += noise_digests.PROBE_BYTES
     assert offset < (block + 1) * noise_mod.BLOCK_BYTES
     with open(path, "r+b") as f:
         f.seek(offset)

@@ -43,22 +43,15 @@ import xxhash
 
 from deepga_cli.errors import NoiseTableDamagedError, NoiseTableError, NoiseTableMismatchError, NoiseTableTooLargeError
 from deepga_cli.genome.atomic import write_atomic
+from deepga_cli.genome.noise_digests import BLOCK_BYTES, BLOCK_HASH, DIGEST_BYTES, BlockHasher, block_digests, probe_hash
 
 GENERATOR = "numpy.random.RandomState.randn:float32"
 PAPER_SEED = 123
 PAPER_LENGTH = 250_000_000
 CHUNK = 10_000_000  # floats per build chunk: 80 MB of float64 at a time keeps the peak ~0.2 GB
-# Bytes per verified block: 954 digests (30 KB of JSON) for the paper's 1 GB table, and a 4M-value
-# window (the paper's Atari net) spans 16-17 of them, so a short genome verifies little more than it reads.
-BLOCK_BYTES = 1 << 20
-BLOCK_HASH = "xxh3_128"
-DIGEST_BYTES = 16
 # Tables a genome names are built on first use up to this size (decimal GB): the paper's is 1 GB,
 # while a header may name up to 2^32 values (16 GB).
 DEFAULT_MAX_TABLE_GB = 2.0
-# Probe hashes are still written so that an older deepga, which checks them at open, can read the cache.
-PROBES = 64
-PROBE_BYTES = 4096
 
 Progress = Callable[[int, int], None]  # (done, total) in floats
 
@@ -151,51 +144,6 @@ def generate(spec: NoiseSpec, start: int = 0, stop: int | None = None) -> np.nda
     return np.concatenate(out) if out else np.zeros(0, np.float32)
 
 
-class _BlockHasher:
-    """The xxh3-128 digests of consecutive `block_bytes` pieces of a stream fed in chunks of any size."""
-
-    def __init__(self, block_bytes: int = BLOCK_BYTES):
-        self.block_bytes, self._h, self._filled, self._digests = block_bytes, xxhash.xxh3_128(), 0, []
-
-    def update(self, data) -> None:
-        view = memoryview(data).cast("B")
-        while len(view):
-            take = min(self.block_bytes - self._filled, len(view))
-            self._h.update(view[:take])
-            self._filled, view = self._filled + take, view[take:]
-            if self._filled == self.block_bytes:
-                self._digests.append(self._h.digest())
-                self._h.reset()
-                self._filled = 0
-
-    def digests(self) -> bytes:
-        """All digests, the last (partial) block included."""
-        tail = [self._h.digest()] if self._filled else []
-        return b"".join(self._digests + tail)
-
-
-def block_digests(data: np.ndarray, block_bytes: int = BLOCK_BYTES) -> bytes:
-    """The block digests of a table's values (little-endian float32), concatenated."""
-    raw = np.ascontiguousarray(data, dtype="<f4").view(np.uint8)
-    return b"".join(xxhash.xxh3_128_digest(raw[i : i + block_bytes]) for i in range(0, raw.size, block_bytes))
-
-
-def _probe_offsets(nbytes: int) -> list[int]:
-    if nbytes <= PROBES * PROBE_BYTES:
-        return list(range(0, nbytes, PROBE_BYTES))
-    step = (nbytes - PROBE_BYTES) // (PROBES - 1)
-    return [i * step for i in range(PROBES)]
-
-
-def _probe_hash(path: Path, nbytes: int) -> str:
-    h = hashlib.sha256()
-    with open(path, "rb") as f:
-        for off in _probe_offsets(nbytes):
-            f.seek(off)
-            h.update(f.read(PROBE_BYTES))
-    return h.hexdigest()
-
-
 def _meta_bytes(identity: NoiseIdentity, probe_sha256: str, digests: bytes, block_bytes: int) -> bytes:
     hexes = [digests[i : i + DIGEST_BYTES].hex() for i in range(0, len(digests), DIGEST_BYTES)]
     meta = dict(identity.to_json(), probe_sha256=probe_sha256, block_hash=BLOCK_HASH, block_bytes=block_bytes,
@@ -215,7 +163,7 @@ def build(spec: NoiseSpec, path: Path, progress: Progress | None = None, expect:
     path.parent.mkdir(parents=True, exist_ok=True)
     block_bytes = block_bytes or BLOCK_BYTES
     rs = np.random.RandomState(spec.seed)
-    h, blocks = hashlib.sha256(), _BlockHasher(block_bytes)
+    h, blocks = hashlib.sha256(), BlockHasher(block_bytes)
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=path.name + ".", suffix=".tmp")
     try:
         with os.fdopen(fd, "wb") as f:
@@ -238,7 +186,7 @@ def build(spec: NoiseSpec, path: Path, progress: Progress | None = None, expect:
                 f" sha256:{identity.sha256[:12]}: the genome was made with a table deepga cannot build, so none"
                 " was kept; pass that table with --noise-file"
             )
-        meta = _meta_bytes(identity, _probe_hash(Path(tmp), spec.length * 4), blocks.digests(), block_bytes)
+        meta = _meta_bytes(identity, probe_hash(Path(tmp), spec.length * 4), blocks.digests(), block_bytes)
         write_atomic(path.with_suffix(".json"), meta)
         os.replace(tmp, path)
     except BaseException:
@@ -499,7 +447,7 @@ def verify_file(path: Path, progress: Progress | None = None) -> tuple[NoiseIden
     except NoiseTableError:
         recorded = None
     size = BLOCK_BYTES if recorded is None else recorded[1]
-    h, blocks, done = hashlib.sha256(), _BlockHasher(size), 0
+    h, blocks, done = hashlib.sha256(), BlockHasher(size), 0
     with open(path, "rb") as f:
         while chunk := f.read(CHUNK * 4):
             h.update(chunk)
@@ -516,7 +464,7 @@ def verify_file(path: Path, progress: Progress | None = None) -> tuple[NoiseIden
     digests = blocks.digests()
     if recorded == (digests, size):
         return identity, False
-    probe = meta.get("probe_sha256") if isinstance(meta.get("probe_sha256"), str) else _probe_hash(path, identity.length * 4)
+    probe = meta.get("probe_sha256") if isinstance(meta.get("probe_sha256"), str) else probe_hash(path, identity.length * 4)
     write_atomic(path.with_suffix(".json"), _meta_bytes(identity, probe, digests, size))
     return identity, True
 
