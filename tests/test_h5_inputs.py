@@ -233,6 +233,21 @@ def test_obs_norm_of_the_wrong_length_is_refused(good, tmp_path, which):
     refused(crafted(good, tmp_path, edit), WeightsLayoutError, f"obs_norm/{which} has shape (5,)", "(8,)")
 
 
+def test_an_obs_norm_std_of_zero_is_refused(good, tmp_path):
+    def edit(f):
+        f["obs_norm/std"][2] = 0.0
+
+    refused(crafted(good, tmp_path, edit), WeightsLayoutError, "obs_norm/std has 1 value(s) <= 0")
+
+
+def test_obs_norm_for_an_image_network_is_refused(good, tmp_path):
+    def edit(f):
+        arch = json.loads(f.attrs["architecture"])
+        f.attrs["architecture"] = json.dumps(dict(arch, input=[2, 2, 2]))  # 8 values, but an image
+
+    refused(crafted(good, tmp_path, edit), WeightsLayoutError, "normalises vector observations", "images (2, 2, 2)")
+
+
 def test_half_an_obs_norm_is_refused(good, tmp_path):
     refused(crafted(good, tmp_path, lambda f: f.__delitem__("obs_norm/std")), WeightsLayoutError,
             "obs_norm/std is missing")

@@ -166,6 +166,9 @@ def read_h5(path) -> Weights:
         if not np.isfinite(a).all():
             raise WeightsChecksumError(f"{path}: {int((~np.isfinite(a)).sum()):,} of its {a.size:,} {what} are inf"
                                        f" or NaN; a deepga export has only finite ones; {fix}")
+    if obs_norm is not None and not (obs_norm[1] > 0).all():
+        raise WeightsLayoutError(f"{path}: obs_norm/std has {int((obs_norm[1] <= 0).sum()):,} value(s) <= 0, but it"
+                                 f" divides the observations, so every std must be > 0; {fix}")
     return Weights(arch, theta, attrs, obs_norm)
 
 
