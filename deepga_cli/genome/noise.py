@@ -21,8 +21,8 @@ against the SHA-256 that genomes name.
 Why xxh3 and not SHA-256 for the blocks: they guard against damage (a flipped
 bit, a truncated or swapped file); anyone able to rewrite the table can
 rewrite its ``.json`` too, so a cryptographic hash there would buy nothing but
-cost: SHA-256 runs at a tenth of xxh3's speed, 1-2 s per process for the
-paper's table against 0.1-0.3 s (benchmarks/noise_verify.py).
+cost: on the 2-core dev VM, SHA-256 of the paper's table took 6 s against
+0.3 s for its block digests (benchmarks/noise_verify.py), in every process.
 """
 
 from __future__ import annotations
