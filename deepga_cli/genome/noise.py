@@ -21,8 +21,9 @@ against the SHA-256 that genomes name.
 Why xxh3 and not SHA-256 for the blocks: they guard against damage (a flipped
 bit, a truncated or swapped file); anyone able to rewrite the table can
 rewrite its ``.json`` too, so a cryptographic hash there would buy nothing but
-cost: on the 2-core dev VM, SHA-256 of the paper's table took 6 s against
-0.3 s for its block digests (benchmarks/noise_verify.py), in every process.
+cost: on the 2-core dev VM the paper's table took 6 s to SHA-256 (`deepga
+noise verify`) and 0.3 s to check against its block digests
+(benchmarks/noise_verify.py), a cost every process would pay.
 """
 
 from __future__ import annotations
