@@ -1,4 +1,4 @@
-"""Published genomes (shared/reference/published_genomes.md): import, decode, network and the paper-2018 profile.
+"""Published genomes (docs/published-genomes.md): import, decode, network and the paper-2018 profile.
 
 Every reference here is computed independently in the test from the stated
 formulas (numpy loops, float64 where the formula is real-valued), never by
@@ -7,8 +7,10 @@ calling the code under test twice.
 
 from __future__ import annotations
 
+import hashlib
 import json
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -26,6 +28,7 @@ from deepga_cli.policies.registry import atari_large, nature_dqn
 from deepga_cli.policies.torch_net import BatchedPolicy, module_from_flat
 
 SMALL, LARGE = 1 << 22, 1 << 23
+SHIPPED = Path(__file__).parents[1] / "examples" / "published"  # the paper's Frostbite agent, with its licence
 
 # --- the image pipeline -------------------------------------------------------------
 
@@ -205,6 +208,18 @@ def test_parse_and_round_trip():
         published.import_genome(g, atari_large(init="normc"), None, "ALE/Frostbite")
 
 
+def test_the_shipped_frostbite_genome_is_the_authors_list():
+    """examples/published/frostbite_2018.json: 266 seeds, every window inside the paper's table, the stated hash."""
+    path = SHIPPED / "frostbite_2018.json"
+    g = published.load_seed_list(path)
+    assert (g.init, len(g)) == (157822315, 265)
+    assert g.offsets[:2] == (94987453, 61990409) and g.offsets[-1] == 103521806
+    assert {s for _, s in g.mutations} == {float(np.float32(0.002))}
+    published.check_range(g, atari_large(n_outputs=18).n_params, 250_000_000)
+    assert hashlib.sha256(path.read_bytes()).hexdigest() in (SHIPPED / "README.md").read_text()
+    assert "Copyright (c) 2018 Uber Technologies, Inc." in (SHIPPED / "LICENSE").read_text()
+
+
 @pytest.fixture
 def invoke(noise_cache):
     runner = CliRunner()
@@ -250,10 +265,12 @@ BAD = [
     ("[-1]", "must be >= 0"),
     ("[8388000, [1, 0.1]]", "init offset 8,388,000 is out of range"),
     ("[1, [4400000, 0.1]]", "mutation 1 offset 4,400,000 is out of range"),
+    ("[" * 100_000 + "]" * 100_000, "nested too deeply"),  # was a RecursionError traceback
+    ("[" + "9" * 5000 + "]", "is not a valid seed list"),  # Python's integer digit limit
 ]
 
 
-@pytest.mark.parametrize("text, fragment", BAD, ids=[b[0] for b in BAD])
+@pytest.mark.parametrize("text, fragment", BAD, ids=[b[0][:40] for b in BAD])
 def test_import_errors_are_one_line(invoke, tmp_path, text, fragment):
     src = tmp_path / "bad.json"
     src.write_text(text)

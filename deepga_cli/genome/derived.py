@@ -18,6 +18,8 @@ import hashlib
 import operator
 import struct
 
+import numpy as np
+
 DOMAIN = b"deepga-derived-v1"  # also the `derived.chain` value of a .dga header
 NOT_DERIVED = 0xFFFFFFFF  # reserved: a population node without a child index (also "no parent" there)
 _ROOT = struct.Struct("<QQ")
@@ -67,19 +69,28 @@ def lineage(init: int, children, modulus: int) -> bytes:
 
 
 def offsets(init: int, children, modulus: int) -> tuple[int, ...]:
-    """The table offsets o_1..o_M of the genome with these child indices, oldest first."""
-    identity, out = root(init, modulus), []
-    for j in children:
-        identity = step(identity, j)
-        out.append(offset(identity, modulus))
-    return tuple(out)
+    """The table offsets o_1..o_M of the genome with these child indices, oldest first.
+
+    One SHA-256 per mutation is the whole cost (~0.5 us): the indices are packed once and the
+    reduction mod `modulus` is one numpy operation over all the digests.
+    """
+    packed = np.asarray(children, dtype="<u4").tobytes() if len(children) else b""  # checked indices
+    identity, digests, sha = root(init, modulus), [], hashlib.sha256
+    for i in range(0, len(packed), 4):
+        identity = sha(identity + packed[i : i + 4]).digest()
+        digests.append(identity)
+    if not digests:
+        return ()
+    first8 = np.frombuffer(b"".join(digests), dtype="<u8").reshape(-1, 4)[:, 0]
+    return tuple((first8 % np.uint64(modulus)).tolist())
 
 
-def forest(parents, offsets, children, modulus: int) -> list[bool]:
+def forest(parents, offsets, children, modulus: int | None) -> list[bool]:
     """Which nodes of a population forest are derived; ValueError where a node breaks the rules.
 
     A root (parent NOT_DERIVED) with child 0 starts a lineage; a node with a child
-    index needs a derived parent, and its offset must be the one its index derives.
+    index needs a derived parent, and its offset must be the one its index derives
+    (not checked when `modulus` is None: the structure alone).
     """
     lineage: list[bytes | None] = [None] * len(parents)
     for i, (p, j) in enumerate(zip(parents, children)):
@@ -88,10 +99,13 @@ def forest(parents, offsets, children, modulus: int) -> list[bool]:
         if p == NOT_DERIVED:
             if j != 0:
                 raise ValueError(f"root node {i} has node_child {j}; a root's is 0 (derived) or {NOT_DERIVED}")
-            lineage[i] = root(offsets[i], modulus)
+            lineage[i] = b"" if modulus is None else root(offsets[i], modulus)
             continue
         if lineage[p] is None:
             raise ValueError(f"node {i} has child index {j} but its parent node {p} is not derived")
+        if modulus is None:
+            lineage[i] = b""
+            continue
         lineage[i] = step(lineage[p], j)
         if offsets[i] != offset(lineage[i], modulus):
             raise ValueError(f"node {i} has offset {offsets[i]:,}, but its child index {j} derives offset"
