@@ -25,7 +25,7 @@ from deepga_cli.errors import WeightsChecksumError, WeightsFileError, WeightsLay
 from deepga_cli.genome import dga, export
 from deepga_cli.genome.decode import decode
 from deepga_cli.genome.noise import NoiseSpec, NoiseTable
-from tests.helpers import assert_one_error_line
+from helpers import assert_one_error_line
 
 VECTORS = Path(__file__).resolve().parents[1] / "formats" / "vectors"
 TENSOR = "fc/w"  # a tensor of the golden MLP (8 inputs, 16 hidden, 4 outputs), shape (8, 16)
