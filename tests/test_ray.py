@@ -146,6 +146,29 @@ def test_object_store_table_gives_the_same_outcomes(cluster, phases):
         ev.close()
 
 
+def test_actors_verify_the_object_store_table_they_read(cluster, phases, tmp_path):
+    """The driver's table travels unverified: each actor checks the blocks it reads (issue 20)."""
+    from deepga_cli.errors import DeepgaError
+    from deepga_cli.genome.noise import NoiseTable
+
+    setup, ph = phases
+    src = Path(setup.noise_path)
+    copy = tmp_path / "noise" / src.name
+    copy.parent.mkdir()
+    shutil.copy(src.with_suffix(".json"), copy.with_suffix(".json"))
+    data = bytearray(src.read_bytes())
+    for block in range(0, len(data), 1 << 20):  # damage every 1 MiB block, so whatever an actor reads is damaged
+        data[block + 12_345] ^= 0x10
+    copy.write_bytes(bytes(data))
+    ev = rev.RayEvaluator(setup, cluster.address, table_mode="object-store", table=NoiseTable.open_file(copy))
+    try:
+        with pytest.raises(DeepgaError, match="do not match the digest recorded when the table was built") as e:
+            _replay(ev, ph[:1])
+        assert "\n" not in str(e.value)
+    finally:
+        ev.close()
+
+
 def test_nodes_build_their_own_table_once(cluster, phases, tmp_path):
     """Nodes without the table build it from its spec into their cache (one build per cache, under a lock)."""
     setup, ph = phases
