@@ -38,7 +38,7 @@ except ImportError:  # run from a checkout without the package installed
 import numpy as np  # noqa: E402
 
 from deepga_cli.envs import env_info, resolve_env  # noqa: E402
-from deepga_cli.envs.ale_slots import SnapshotSlots  # noqa: E402
+from deepga_cli.envs.atari.snapshot import SnapshotSlots  # noqa: E402
 from deepga_cli.envs.atari import AtariSlots, play_episode  # noqa: E402
 
 

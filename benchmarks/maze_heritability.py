@@ -33,7 +33,7 @@ import numpy as np
 import torch
 
 from deepga_cli.envs.maze import GAMES, SPEED, X, Y, MazeSlots
-from deepga_cli.envs.maze_route import REGIONS, region
+from deepga_cli.envs.maze.route import REGIONS, region
 from deepga_cli.genome import dga
 from deepga_cli.genome.decode import decode
 from deepga_cli.genome.noise import open_for

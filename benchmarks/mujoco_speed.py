@@ -37,7 +37,7 @@ except ImportError:  # run from a checkout without the package installed
 import numpy as np  # noqa: E402
 import torch  # noqa: E402
 
-from deepga_cli.envs.mujoco import MujocoSlots  # noqa: E402
+from deepga_cli.envs.gym import GymSlots as MujocoSlots  # noqa: E402
 from deepga_cli.envs.registry import EnvSpec  # noqa: E402
 
 

@@ -130,7 +130,7 @@ def _random_play(slots, seconds: float, seed: int) -> tuple[int, float]:
 
 
 def _snapshot_worker(game: str, seconds: float, seed: int) -> tuple[int, float]:
-    from deepga_cli.envs.ale_slots import SnapshotSlots
+    from deepga_cli.envs.atari.snapshot import SnapshotSlots
 
     slots = SnapshotSlots(resolve_env(game), SLOTS)
     try:

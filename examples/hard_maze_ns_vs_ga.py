@@ -34,7 +34,7 @@ from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 from deepga_cli.envs.maze import GOAL_RADIUS
-from deepga_cli.envs.maze_route import REGIONS
+from deepga_cli.envs.maze.route import REGIONS
 from deepga_cli.reporting.maze_progress import NORTH, TOP, exploration
 
 DEFAULT_GENERATIONS = {"hard-maze": 250}  # other presets stop at their own `generations`

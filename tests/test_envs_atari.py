@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from deepga_cli.envs import env_info, make_slots, resolve_env
-from deepga_cli.envs.ale_slots import SnapshotSlots, available
+from deepga_cli.envs.atari.snapshot import SnapshotSlots, available
 from deepga_cli.envs.atari import AtariSlots, play_episode
 from deepga_cli.errors import EnvError
 

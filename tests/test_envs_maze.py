@@ -14,17 +14,19 @@ import numpy as np
 import pytest
 from gymnasium.utils.env_checker import check_env
 
-from deepga_cli.envs import maze, maze_route
+from deepga_cli.envs import maze
+from deepga_cli.envs.maze import route as maze_route
 from deepga_cli.envs.maze import (
-    ANG_VEL, GOAL, GYM_IDS, HEADING, SPEED, START, WALLS, X, Y, HardMazeEnv, ImageHardMazeEnv, MazeSlots,
+    ANG_VEL, GOAL, HEADING, SPEED, START, WALLS, X, Y, HardMazeEnv, ImageHardMazeEnv, MazeSlots,
     env_info, goal_distance, make_slots, move, rangefinders, sensors, start_state, wall_distance,
 )
-from deepga_cli.envs.registry import EnvSpec
+from deepga_cli.envs.registry import FAMILIES, EnvSpec
 from deepga_cli.errors import ConfigError, EnvError
 
 REFERENCE = Path("/work/shared/reference/hard_maze.json")
 D0 = math.hypot(START[0] - GOAL[0], START[1] - GOAL[1])  # sqrt(26921) = 164.076...
 GAMES = ["hard-maze", "image-hard-maze"]
+GYM_IDS = {short: FAMILIES["maze"].env_id(short) for short in FAMILIES["maze"].names()}
 ENVS = {"hard-maze": HardMazeEnv, "image-hard-maze": ImageHardMazeEnv}
 
 
@@ -50,8 +52,18 @@ def test_check_env_passes_without_warnings(env_id):
 def test_registration_is_idempotent():
     with warnings.catch_warnings():
         warnings.simplefilter("error")
-        maze._register()
+        maze.gym_env.register()
     assert all(env_id in gymnasium.registry for env_id in GYM_IDS.values())
+
+
+def test_gymnasium_registers_exactly_the_ids_of_deepgas_registry_entry():
+    """One registration, read from the maze's registry entry: every id deepga records is Gymnasium's, and back."""
+    registered = {k: v for k, v in gymnasium.registry.items() if v.entry_point.__class__ is str
+                  and v.entry_point.startswith("deepga_cli.envs.maze")}
+    assert set(registered) == set(GYM_IDS.values()) == {"deepga/HardMaze-v0", "deepga/ImageHardMaze-v0"}
+    for short, env_id in GYM_IDS.items():
+        assert registered[env_id].entry_point == f"deepga_cli.envs.maze.gym_env:{short}Env"
+        assert gymnasium.make(f"deepga_cli.envs.maze:{env_id}").unwrapped.__class__.__name__ == f"{short}Env"
 
 
 def test_geometry_matches_the_reference():
@@ -257,7 +269,7 @@ def test_image_observation_layout():
 def test_image_slots_stack_each_slots_own_frames():
     # Many slots, some idle and some reset mid-way in a shuffled order: every slot's observation must be the
     # maze with the robot drawn at that slot's last 4 positions (zeros before its first frame).
-    from deepga_cli.envs.maze_render import ROBOT_VALUE, ObsPainter
+    from deepga_cli.envs.maze.render import ROBOT_VALUE, ObsPainter
 
     painter, n = ObsPainter(), 5
     slots = MazeSlots("image-hard-maze", n)

@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 from deepga_cli.envs import make_slots, resolve_env
-from deepga_cli.envs.ale_slots import SnapshotSlots, _noop_count_slow, noop_count
+from deepga_cli.envs.atari.snapshot import SnapshotSlots, _noop_count_slow, noop_count
 from deepga_cli.envs.atari import AtariSlots
 from deepga_cli.errors import EnvError
 

@@ -140,7 +140,7 @@ def test_record_mp4(files, tmp_path):
 
 
 def test_a_failed_recording_leaves_nothing(files, tmp_path, monkeypatch):
-    from deepga_cli.envs.ale_slots import SnapshotSlots
+    from deepga_cli.envs.atari.snapshot import SnapshotSlots
 
     _, gf, table = files
     n = {"calls": 0}
@@ -226,17 +226,17 @@ def test_genome_for_an_unknown_env(files, tmp_path, noise_cache):
 
 
 def test_genome_for_an_env_not_installed(files, tmp_path, noise_cache, monkeypatch):
-    from deepga_cli.envs import atari
+    from deepga_cli.envs.atari import ale
 
     def missing():
         raise DependencyMissingError("Atari envs need ale-py >= 0.12 (import failed: no module); install it with `pip install ale-py`")
 
-    monkeypatch.setattr(atari, "_ale", missing)
-    atari._action_names.cache_clear()
+    monkeypatch.setattr(ale, "load_ale", missing)
+    ale.action_names.cache_clear()
     try:
         r = invoke(noise_cache, files[0] / "g.dga", "--episodes", 1)
     finally:
-        atari._action_names.cache_clear()
+        ale.action_names.cache_clear()
     assert_one_error_line(r, "g.dga", "ale-py", "pip install")
 
 

@@ -16,7 +16,7 @@ from click.testing import CliRunner
 
 from deepga_cli.cli.main import cli
 from deepga_cli.envs import env_info, make_slots, resolve_env
-from deepga_cli.envs.paper2018 import PaperSlots, frame, grey, new_ale, resize_align_corners
+from deepga_cli.envs.atari.paper2018 import PaperSlots, frame, grey, new_ale, resize_align_corners
 from deepga_cli.errors import DgaSeedRangeError, SeedListError, UnknownNameError
 from deepga_cli.genome import dga, published
 from deepga_cli.genome.arch import Architecture, Layer, same_pads

@@ -58,10 +58,14 @@ def _options(f):
     opts = [
         click.option("--preset", type=click.Choice(sorted(PRESETS)), default="atari", show_default=True,
                      help="Starting values for every option below (quickstart: a few minutes on a laptop)."),
-        click.option("--env", default=None, help="Environment: an Atari game (Frostbite, Skiing, ...) or id."),
+        click.option("--env", default=None,
+                     help="Environment: an Atari game (Frostbite, ...), HardMaze, any Gymnasium id (Humanoid,"
+                          " CartPole-v1) or module:Id for your own (see `deepga envs`)."),
         click.option("--algo", type=click.Choice(ALGORITHMS), default=None,
                      help="ga: the simple GA; rs: random search; ns: the GA selecting by novelty (GA-NS)."),
-        click.option("--arch", type=click.Choice(sorted(ARCHITECTURES)), default=None, help="Network."),
+        click.option("--arch", type=click.Choice(sorted(ARCHITECTURES)), default=None,
+                     help="Network [default: the preset's if it fits the env's observations, else the MLP for"
+                          " vectors, a conv net for images]."),
         click.option("--init", type=click.Choice(INIT_RULES), default=None, help="Weight initialisation rule."),
         click.option("--frames", type=Frames(), default=None, help="Budget in game frames (e.g. 1e9)."),
         click.option("--generations", type=click.IntRange(1), default=None, help="Stop after this many generations too."),
@@ -126,8 +130,15 @@ def train_cmd(preset, workers, slots, device, ray_address, quiet, cache_dir, out
     base = PRESETS[preset]
     changes = {k: v for k, v in values.items() if v is not None and (k != "sigma_schedule" or v)}
     config = base.replace(**changes)
-    out = out or Path("runs") / f"{config.env.replace('/', '_')}-{config.algo}-seed{config.seed}"
     con = console(quiet)
+    if values["arch"] is None:  # the preset's network, unless it does not fit the env's observations
+        from deepga_cli.engine.network_choice import choose_network
+
+        choice = choose_network(config)
+        config = choice.config
+        if choice.reason and not quiet:
+            con.print(choice.reason)
+    out = out or Path("runs") / f"{config.env.replace('/', '_').replace(':', '_')}-{config.algo}-seed{config.seed}"
     options = RunOptions(workers=workers, slots=slots, device=device, ray=ray_address)
     run = run_mod.start(out, config, options, force=force, cache_dir=cache_dir, progress=build_progress(con))
     _drive(run, con, quiet)
@@ -185,7 +196,7 @@ def _drive(run, con, quiet: bool) -> None:
 @click.option("--all", "show_all", is_flag=True, help="List every Atari game ale-py ships, not only the paper's 13.")
 def envs_cmd(show_all):
     """List the environments `deepga train --env` accepts."""
-    from deepga_cli.envs import PAPER_ATARI_GAMES, env_names
+    from deepga_cli.envs import PAPER_ATARI_GAMES, env_aliases, env_names
 
     con = console()
     names = env_names("atari") if show_all else list(PAPER_ATARI_GAMES)
@@ -193,9 +204,12 @@ def envs_cmd(show_all):
     con.print("  " + ", ".join(names))
     con.print("Hard Maze (--algo ns or ga; deterministic, 400 steps):")
     con.print("  " + ", ".join(env_names("maze")))
-    mujoco = [n for n in env_names("mujoco") if "-v" not in n] if not show_all else env_names("mujoco")
-    con.print("MuJoCo (Gymnasium ids; a bare name is the newest version; any continuous-action Gymnasium id works):")
-    con.print("  " + ", ".join(mujoco))
+    mujoco = env_names("mujoco") if show_all else env_aliases("mujoco")
+    con.print("MuJoCo (Gymnasium ids; a bare name is the newest version" + ("):" if show_all else ", --all for every id):"))
+    con.print("  " + (", ".join(mujoco) or "none: install them with `pip install mujoco 'gymnasium[mujoco]'`"))
+    con.print("Any other registered Gymnasium id (CartPole-v1, Acrobot-v1, Pendulum-v1, ...): Discrete or 1-D Box actions,")
+    con.print("  vector or uint8 image observations. Your own env: --env package.module:EnvId imports the module")
+    con.print("  (which registers EnvId with gymnasium.register) and makes the id, as gymnasium.make does.")
 
 
 COMMANDS = [train_cmd, resume_cmd, envs_cmd]

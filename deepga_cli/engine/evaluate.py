@@ -30,7 +30,7 @@ from deepga_cli.engine.evaluator import EvaluatorError, WorkerSetup, default_wor
 from deepga_cli.engine.seeding import episode_seeds
 from deepga_cli.engine.strategies import Task
 from deepga_cli.engine.worker import Episode, EpisodeRunner, check_device, one_torch_thread
-from deepga_cli.envs import EnvSpec, env_info, resolve_env
+from deepga_cli.envs import FAMILIES, EnvSpec, env_info, eval_max_frames, resolve_env
 from deepga_cli.errors import ConfigError, DeepgaError
 from deepga_cli.genome.arch import Architecture
 from deepga_cli.genome.decode import decode
@@ -38,17 +38,15 @@ from deepga_cli.genome.dga import GenomeFile
 from deepga_cli.genome.export import load_h5, params_sha256
 from deepga_cli.genome.noise import NoiseTable
 
-TEST_MAX_FRAMES = 400_000  # the paper's cap of a final Atari test episode, in game frames
+TEST_MAX_FRAMES = FAMILIES["atari"].test_max_frames  # 400,000: the paper's cap of a final Atari test episode
 
 # How each family's test episodes start, for messages.
-START_PROTOCOL = {"atari": "up to 30 random no-ops", "maze": "deterministic start", "mujoco": "seeded random start"}
+START_PROTOCOL = {name: family.start for name, family in FAMILIES.items()}
 
 
 def test_max_frames(spec: EnvSpec) -> int:
     """The cap of a test episode of `spec`: Atari 400,000 game frames (the paper), else the family's episode cap."""
-    from deepga_cli.envs import FAMILIES
-
-    return TEST_MAX_FRAMES if spec.family == "atari" else FAMILIES[spec.family].default_max_frames
+    return eval_max_frames(spec)
 H5_SIGNATURE = b"\x89HDF\r\n\x1a\n"  # the first 8 bytes of an HDF5 file without a user block (h5py writes none)
 H5_SUFFIXES = (".h5", ".hdf5")  # names `deepga decode` writes; other files are read as .dga unless HDF5 inside
 H5_REQUIRED = ("architecture", "env_id", "env_profile", "params_sha256")  # root attributes eval needs

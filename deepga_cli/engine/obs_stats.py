@@ -33,7 +33,7 @@ trajectory depends only on its seed and its actions (the slot contract) and
 a policy's actions only on its own weights and observations, so each
 episode's sums are computed in step order inside the episode, and the
 episodes' sums are added in policy order. The result is therefore the same
-bytes for any `n_slots` (tests/test_envs_mujoco.py checks it).
+bytes for any `n_slots` (tests/test_envs_gym.py checks it).
 """
 
 from __future__ import annotations

@@ -112,10 +112,10 @@ def check_target(path) -> Path:
 
 def frames_per_second(spec: EnvSpec, slots) -> float:
     """Real-time video rate: the slots' Gymnasium-style ``metadata["render_fps"]``, else Atari's 60 Hz / frame skip."""
-    fps = (getattr(slots, "metadata", None) or {}).get("render_fps")
+    fps = slots.metadata.get("render_fps")
     if fps:
         return float(fps)
-    profile = getattr(slots, "profile", None)
+    profile = getattr(slots, "profile", None)  # Atari "deepga-v1" slots; the paper-2018 ones do not render
     if spec.family == "atari" and getattr(profile, "frame_skip", 0):
         return ATARI_HZ / profile.frame_skip
     raise RecordError(f"env {spec.id!r} does not say its frame rate (no metadata['render_fps']); it cannot be recorded")
@@ -239,8 +239,8 @@ def record_episode(net: Net, spec: EnvSpec, path, seed: int = 0, max_frames: int
     path = check_target(path)
     runner = net_runner(net, spec, 1, max_frames, device)
     try:
-        render = getattr(runner.slots, "render", None)
-        if render is None:
+        render = runner.slots.render
+        if not runner.slots.renders:
             raise RecordError(f"env {spec.id!r} (profile {spec.profile!r}) cannot be recorded: its slots"
                               f" ({type(runner.slots).__name__}) have no render(slot); evaluate without --record")
         fps = frames_per_second(spec, runner.slots)

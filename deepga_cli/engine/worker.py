@@ -248,14 +248,14 @@ class EpisodeRunner:
         self.counts = {"forwards": 0, "rows": 0, "observations": 0}  # forward calls, weight rows read, slots played
         self.lanes = [_Lane(self, env_spec, size, max_frames) for size in sizes]
         self.slots = self.lanes[0].slots  # the one lane's slots on the CPU (recording, tests)
-        background = getattr(self.slots, "background", None)  # slots whose frames are a fixed picture but for a few pixels
+        background = self.slots.background  # slots whose frames are a fixed picture but for a few pixels
         if background is not None and device == "cpu" and arch.layers[0].kind == "conv":
             self.policy = BackgroundPolicy(arch, background, device)
             for lane in self.lanes:
                 lane.base = torch.zeros(lane.n_slots, self.policy.base_size)
         else:
             self.policy = BatchedPolicy(arch, device)
-        self.bc_dim = int(getattr(self.slots, "bc_dim", 0))  # slots with behaviours define bc_dim and behaviors()
+        self.bc_dim = self.slots.bc_dim  # slots with behaviours define bc_dim and behaviors()
         self.obs_norm = None  # (mean, std) tensors applied to vector observations
         if obs_norm is not None:
             self.obs_norm = tuple(torch.as_tensor(np.asarray(a), dtype=torch.float32, device=device) for a in obs_norm)

@@ -3,7 +3,7 @@
 A run's elite says little on the Image Hard Maze at a small scale: it sits in
 Trap 2, 39 from the goal, for GA-NS and the GA alike. Where the offspring
 ended does differ, and `exploration` sums that up over every generation of a
-run, with the stretches of `deepga_cli.envs.maze_route.REGIONS`:
+run, with the stretches of `deepga_cli.envs.maze.route.REGIONS`:
 
   - how many offspring ended in each stretch, over all generations;
   - the first generation an offspring ended in each stretch or beyond;
@@ -20,7 +20,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from deepga_cli.envs.maze import GOAL
-from deepga_cli.envs.maze_route import REGIONS, region
+from deepga_cli.envs.maze.route import REGIONS, region
 from deepga_cli.errors import RunFolderError
 from deepga_cli.reporting.runs import behavior_generations, load_behaviors
 

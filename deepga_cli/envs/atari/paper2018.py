@@ -39,18 +39,15 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from functools import cache
-from typing import TYPE_CHECKING
 
 import numpy as np
 
-from deepga_cli.envs.atari import _ale, _rom_path, check_actions, check_reset_args
+from deepga_cli.envs.atari.ale import load_ale, rom_path
+from deepga_cli.envs.atari.vector import DEFAULT_MAX_FRAMES
+from deepga_cli.envs.base import EnvInfo, EnvSpec, Slots, check_actions, check_int, check_reset_args
 from deepga_cli.errors import EnvError
 
-if TYPE_CHECKING:
-    from deepga_cli.envs.registry import EnvInfo, EnvSpec
-
 PROFILE = "paper-2018"
-DEFAULT_MAX_FRAMES = 20_000  # the paper's training / elite-selection cap, in frames after the reset
 FRAME_SKIP = 4  # emulator frames per agent step
 OBS_SIZE = 84  # observations are OBS_SIZE x OBS_SIZE
 STACK = 4  # frames per observation, channel 3 the newest
@@ -69,13 +66,13 @@ class ResetRecord:
 
 def new_ale(game: str, env_id: str | None = None):
     """An ALEInterface set up as the paper's code did: no sticky actions, seed 0, ROM loaded."""
-    ale_py = _ale()
+    ale_py = load_ale()
     ale_py.ALEInterface.setLoggerMode(ale_py.LoggerMode.Error)
     ale = ale_py.ALEInterface()
     ale.setFloat("repeat_action_probability", 0.0)
     ale.setInt("random_seed", 0)
     ale.setInt("frame_skip", 1)  # we repeat actions ourselves, frame by frame
-    ale.loadROM(_rom_path(game, env_id or game))
+    ale.loadROM(rom_path(game, env_id or game))
     return ale
 
 
@@ -87,8 +84,6 @@ def action_names(game: str) -> tuple[str, ...]:
 
 def env_info(spec: EnvSpec) -> EnvInfo:
     """Observation shape and action set of a paper-2018 Atari `spec`."""
-    from deepga_cli.envs.registry import EnvInfo
-
     names = action_names(spec.game)
     return EnvInfo((OBS_SIZE, OBS_SIZE, STACK), "float32", len(names), "argmax", names)
 
@@ -197,13 +192,7 @@ class _Slot:
         return reward, done, frames
 
 
-def _check_int(what: str, value, low: int, high: int) -> int:
-    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or not low <= value <= high:
-        raise EnvError(f"{what} must be an integer in [{low}, {high}], got {value!r}")
-    return int(value)
-
-
-class PaperSlots:
+class PaperSlots(Slots):
     """`n_slots` paper-2018 Atari episodes stepped together (same API as `AtariSlots`).
 
     Args:
@@ -224,10 +213,10 @@ class PaperSlots:
     def __init__(self, spec: EnvSpec, n_slots: int, max_frames: int = DEFAULT_MAX_FRAMES, num_threads: int = 1):
         if spec.family != "atari" or spec.profile != PROFILE:
             raise EnvError(f"PaperSlots plays Atari envs with profile {PROFILE!r}; got {spec.id!r} ({spec.profile!r})")
-        self.spec = spec
-        self.n_slots = _check_int("n_slots", n_slots, 1, 4096)
-        self.max_frames = _check_int("max_frames", max_frames, 1, 2**31 - 1)
-        _check_int("num_threads", num_threads, 1, 1024)
+        self.spec, self.env_id = spec, spec.id
+        self.n_slots = check_int("n_slots", n_slots, 1, 4096)
+        self.max_frames = check_int("max_frames", max_frames, 1, 2**31 - 1)
+        check_int("num_threads", num_threads, 1, 1024)
         self._slots = [_Slot(spec.game, spec.id, self.max_frames) for _ in range(self.n_slots)]
         self.n_actions = len(self._slots[0].actions)
 
@@ -243,6 +232,7 @@ class PaperSlots:
 
     @property
     def active(self) -> np.ndarray:
+        """Boolean mask of the slots with an episode in progress."""
         return np.array([s.active for s in self._live()], dtype=bool)
 
     def reset_record(self, slot: int) -> ResetRecord:
@@ -250,8 +240,7 @@ class PaperSlots:
         return self._live()[slot].reset_record
 
     def _live(self) -> list[_Slot]:
-        if self._slots is None:
-            raise EnvError(f"PaperSlots of {self.spec.id!r} is closed; make a new one")
+        self._check_open()
         return self._slots
 
     def reset_slots(self, slots, seeds) -> np.ndarray:
@@ -273,15 +262,9 @@ class PaperSlots:
             rewards[i], done[i], frames[i] = slot.step(int(actions[i]))
         return np.stack([s.stack for s in live]), rewards, done, frames
 
-    def close(self) -> None:
-        """Drop the emulators; the slots cannot be used afterwards."""
+    def _release(self) -> None:
+        """Drop the emulators."""
         self._slots = None
-
-    def __enter__(self) -> PaperSlots:
-        return self
-
-    def __exit__(self, *exc) -> None:
-        self.close()
 
 
 def make_slots(spec: EnvSpec, n_slots: int, max_frames: int = DEFAULT_MAX_FRAMES, num_threads: int = 1) -> PaperSlots:

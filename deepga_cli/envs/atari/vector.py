@@ -35,7 +35,7 @@ palette in loadROM), about 1,000 game frames of emulation; an unseeded reset
 is cheaper but draws its no-ops from the slot's own history, which would
 break the invariant, so every episode is seeded here. That is why
 `make_slots` does not build this class for "deepga-v1": it builds
-`SnapshotSlots` (ale_slots.py), which restores a snapshot taken once per
+`SnapshotSlots` (snapshot.py), which restores a snapshot taken once per
 no-op count instead (~0.5 ms a reset) and gives the same bytes step by
 step (tests/test_envs_snapshot.py). `AtariSlots` stays as the reference the
 tests compare against and behind `play_episode`. The paper's code played 1 to
@@ -57,161 +57,18 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass
-from functools import cache
-from typing import TYPE_CHECKING
 
 import numpy as np
 
-from deepga_cli.errors import DependencyMissingError, EnvError, UnknownNameError
+from deepga_cli.envs.atari.ale import ALE_SEED_MODULUS, ProfileSlots, load_ale, profile_of, rom_path
+from deepga_cli.envs.base import EnvSpec, check_actions, check_int, check_reset_args
+from deepga_cli.envs.registry import FAMILIES
+from deepga_cli.errors import EnvError
 
-if TYPE_CHECKING:
-    from deepga_cli.envs.registry import EnvInfo, EnvSpec
-
-DEFAULT_MAX_FRAMES = 20_000  # the paper's cap of a training / elite-selection episode, in game frames
-ALE_SEED_MODULUS = 2**31  # ale-py's reset seeds are C++ ints; only values >= 0 reseed
-MIN_ALE_PY = (0, 12)  # partial resets with per-slot seeds; the frame cap counted in frames, not steps
+DEFAULT_MAX_FRAMES = FAMILIES["atari"].max_frames  # 20,000: the paper's training cap, in game frames
 
 
-@dataclass(frozen=True)
-class AtariProfile:
-    """How emulator frames become agent steps and observations (see the module docstring)."""
-
-    frame_skip: int = 4  # emulator frames per agent step; the action repeats, rewards add up
-    maxpool: bool = True  # observe the pixel max of a step's last two frames (sprites flicker)
-    obs_size: int = 84  # grey frames resized to obs_size x obs_size (OpenCV INTER_AREA)
-    stack_frames: int = 4  # frames per observation, oldest first, newest last
-    noop_max: int = 30  # reset plays k NOOP frames, k uniform on 0 .. noop_max - 1, from the seed
-    fire_reset: bool = False  # ale-py's one FIRE frame after the no-ops (the paper's code used 2 steps)
-    sticky_actions: float = 0.0  # repeat_action_probability: the paper used none
-    full_action_space: bool = False  # False: the game's minimal action set (Frostbite 18, Pong 6)
-    episodic_life: bool = False  # False: losing a life does not end the episode, game over does
-    reward_clipping: bool = False  # False: the fitness is the unclipped game score
-
-
-PROFILES = {"deepga-v1": AtariProfile()}
-DEFAULT_PROFILE = "deepga-v1"
-
-
-def _profile(spec: EnvSpec) -> AtariProfile:
-    """The profile `spec` names."""
-    try:
-        return PROFILES[spec.profile]
-    except KeyError:
-        raise UnknownNameError(
-            f"profile {spec.profile!r} of {spec.id!r} is not an Atari profile; choose one of {list(PROFILES)}"
-        ) from None
-
-
-def _ale():
-    """The ale_py module (>= 0.12), or a DependencyMissingError naming the package."""
-    try:
-        import ale_py
-        import ale_py.vector_env  # noqa: F401  (the C++ vector env)
-    except ImportError as e:
-        raise DependencyMissingError(
-            f"Atari envs need ale-py >= 0.12 (import failed: {e}); install it with `pip install 'ale-py>=0.12,<0.13'`"
-        ) from None
-    version = tuple(int(part) for part in ale_py.__version__.split("+")[0].split(".")[:2])
-    if version < MIN_ALE_PY:
-        raise DependencyMissingError(
-            f"Atari envs need ale-py >= 0.12 (its vector env's partial seeded resets), found {ale_py.__version__};"
-            " upgrade with `pip install 'ale-py>=0.12,<0.13'`"
-        )
-    return ale_py
-
-
-def _rom_path(game: str, env_id: str) -> str:
-    """Path of ROM `game` (of env `env_id`), checked by ale-py."""
-    ale_py = _ale()
-    import warnings
-
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")  # ale-py warns before returning None for an unknown ROM
-        path = ale_py.roms.get_rom_path(game)
-    if path is None:
-        raise EnvError(f"env {env_id!r}: ale-py {ale_py.__version__} ships no ROM {game!r}; see `deepga envs`")
-    return str(path)
-
-
-@cache
-def _action_names(game: str, full_action_space: bool) -> tuple[str, ...]:
-    """Names of the game's action set (loads the ROM once, ~0.2 s)."""
-    ale_py = _ale()
-    ale_py.ALEInterface.setLoggerMode(ale_py.LoggerMode.Error)
-    ale = ale_py.ALEInterface()
-    ale.loadROM(_rom_path(game, game))
-    actions = ale.getLegalActionSet() if full_action_space else ale.getMinimalActionSet()
-    return tuple(a.name for a in actions)
-
-
-def env_info(spec: EnvSpec) -> EnvInfo:
-    """Observation shape and action set of an Atari `spec`."""
-    from deepga_cli.envs.registry import EnvInfo
-
-    p = _profile(spec)
-    names = _action_names(spec.game, p.full_action_space)
-    return EnvInfo((p.obs_size, p.obs_size, p.stack_frames), "uint8", len(names), "argmax", names)
-
-
-def _check_int(what: str, value, low: int, high: int) -> int:
-    """`value` as an int in [low, high], or an EnvError saying so."""
-    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or not low <= value <= high:
-        raise EnvError(f"{what} must be an integer in [{low}, {high}], got {value!r}")
-    return int(value)
-
-
-def check_reset_args(slots, seeds, n_slots: int, seed_limit: int = 2**32) -> tuple[np.ndarray, np.ndarray]:  # limit: a power of 2
-    """`reset_slots` arguments as flat arrays, or an EnvError naming the rule broken."""
-    slots = np.asarray(slots).reshape(-1)
-    seeds = np.asarray(seeds).reshape(-1)
-    if slots.size == 0:
-        return slots, seeds
-    if slots.shape != seeds.shape:
-        raise EnvError(f"reset_slots needs one seed per slot, got {slots.size} slots and {seeds.size} seeds")
-    if slots.dtype.kind not in "iu" or slots.min() < 0 or slots.max() >= n_slots:
-        raise EnvError(f"slot indices must be integers in [0, {n_slots - 1}], got {slots.tolist()}")
-    if np.unique(slots).size != slots.size:
-        raise EnvError(f"slot indices must be distinct, got {slots.tolist()}")
-    if seeds.dtype.kind not in "iu" or seeds.min() < 0 or int(seeds.max()) >= seed_limit:
-        raise EnvError(f"episode seeds must be integers in [0, 2**{seed_limit.bit_length() - 1}), got {seeds.tolist()}")
-    return slots, seeds
-
-
-def check_actions(actions, n_slots: int, n_actions: int, env_id: str) -> np.ndarray:
-    """`step`'s actions as an array, or an EnvError (ale-py deadlocks on an out-of-range action)."""
-    actions = np.asarray(actions)
-    if actions.shape != (n_slots,) or actions.dtype.kind not in "iu":
-        raise EnvError(
-            f"step needs an integer action per slot, shape ({n_slots},); got dtype {actions.dtype} shape {actions.shape}"
-        )
-    if actions.min() < 0 or actions.max() >= n_actions:
-        raise EnvError(f"actions of {env_id!r} must be in [0, {n_actions - 1}], got {actions.tolist()}")
-    return actions
-
-
-class UintSlots:
-    """What every deepga-v1 slot kind shares: its observation layout and live-slot mask."""
-
-    profile: AtariProfile
-    _active: np.ndarray
-
-    @property
-    def obs_shape(self) -> tuple[int, int, int]:
-        """Shape of one slot's observation: (84, 84, 4), channel 3 the newest frame."""
-        return (self.profile.obs_size, self.profile.obs_size, self.profile.stack_frames)
-
-    @property
-    def obs_dtype(self):
-        """numpy dtype of observations (uint8; the policy scales to [0, 1])."""
-        return np.dtype(np.uint8)
-
-    @property
-    def active(self) -> np.ndarray:
-        """Boolean mask of the slots with an episode in progress (a copy)."""
-        return self._active.copy()
-
-
-class AtariSlots(UintSlots):
+class AtariSlots(ProfileSlots):
     """`n_slots` Atari episodes stepped together; any slot can start a new episode at any time.
 
     Args:
@@ -235,13 +92,13 @@ class AtariSlots(UintSlots):
     def __init__(self, spec: EnvSpec, n_slots: int, max_frames: int = DEFAULT_MAX_FRAMES, num_threads: int = 1):
         if spec.family != "atari":
             raise EnvError(f"AtariSlots plays Atari envs; {spec.id!r} is of family {spec.family!r}")
-        self.spec = spec
-        self.profile = p = _profile(spec)
-        self.n_slots = _check_int("n_slots", n_slots, 1, 4096)
-        self.max_frames = _check_int("max_frames", max_frames, 1, 2**31 - 1)
-        num_threads = _check_int("num_threads", num_threads, 1, 1024)
-        _rom_path(spec.game, spec.id)  # a clear error for an unknown ROM before ale-py asserts
-        ale_py = _ale()
+        self.spec, self.env_id = spec, spec.id
+        self.profile = p = profile_of(spec)
+        self.n_slots = check_int("n_slots", n_slots, 1, 4096)
+        self.max_frames = check_int("max_frames", max_frames, 1, 2**31 - 1)
+        num_threads = check_int("num_threads", num_threads, 1, 1024)
+        rom_path(spec.game, spec.id)  # a clear error for an unknown ROM before ale-py asserts
+        ale_py = load_ale()
         self._env = ale_py.vector_env.AtariVectorEnv(
             spec.game, self.n_slots, num_threads=num_threads,
             max_num_frames_per_episode=self.max_frames,  # frames after the reset (ale-py 0.12; once steps)
@@ -259,8 +116,7 @@ class AtariSlots(UintSlots):
 
     def _vec(self):
         """The live vector env, or an EnvError once closed."""
-        if self._env is None:
-            raise EnvError(f"AtariSlots of {self.spec.id!r} is closed; make a new one")
+        self._check_open()
         return self._env
 
     def reset_slots(self, slots, seeds) -> np.ndarray:
@@ -316,37 +172,15 @@ class AtariSlots(UintSlots):
         self._active = active & ~done
         return _nhwc(obs), rewards, done, frames
 
-    def close(self) -> None:
-        """Stop the emulator threads; the slots cannot be used afterwards."""
-        if self._env is not None:
-            self._env.close()
-            self._env = None  # dropping ale-py's vector interface joins its threads
-
-    def __enter__(self) -> AtariSlots:
-        return self
-
-    def __exit__(self, *exc) -> None:
-        self.close()
+    def _release(self) -> None:
+        """Stop the emulator threads."""
+        self._env.close()
+        self._env = None  # dropping ale-py's vector interface joins its threads
 
 
 def _nhwc(obs: np.ndarray) -> np.ndarray:
     """ale-py's (n, stack, H, W) seen as (n, H, W, stack): a view, since a transposing copy costs ~5 ms a step."""
     return obs.transpose(0, 2, 3, 1)  # ale-py returns a fresh array per call, so the view stays valid
-
-
-def make_slots(spec: EnvSpec, n_slots: int, max_frames: int = DEFAULT_MAX_FRAMES, num_threads: int = 1):
-    """The family hook `deepga_cli.envs.make_slots` calls for Atari specs.
-
-    "deepga-v1" gets `SnapshotSlots` (deepga_cli/envs/ale_slots.py): the same
-    bytes as `AtariSlots` (tests/test_envs_snapshot.py), without the ROM reload
-    per episode. Without OpenCV (it resizes the frames there) it falls back to
-    `AtariSlots`: slower, same trajectories.
-    """
-    from deepga_cli.envs import ale_slots  # imports this module: imported here, not at the top
-
-    if spec.profile == "deepga-v1" and ale_slots.available():
-        return ale_slots.SnapshotSlots(spec, n_slots, max_frames, num_threads)
-    return AtariSlots(spec, n_slots, max_frames, num_threads)
 
 
 @dataclass(frozen=True)

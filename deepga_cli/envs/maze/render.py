@@ -29,7 +29,9 @@ from functools import cache
 
 import numpy as np
 
-from deepga_cli.envs.maze import EXTENT, GOAL, GOAL_RADIUS, OBS_SIZE, ROBOT_RADIUS, WALLS
+from deepga_cli.envs.maze.geometry import EXTENT, GOAL, GOAL_RADIUS, ROBOT_RADIUS, WALLS
+
+OBS_SIZE = 84  # side of an Image Hard Maze frame, as for Atari
 
 BACKGROUND, GOAL_VALUE, ROBOT_VALUE, WALL_VALUE = 0, 128, 200, 255  # observation intensities
 WALL_HALF_WIDTH_PX = 0.75  # a wall lights pixel centres this close to it: ~1.5 px lines, 8-connected at any angle

@@ -1,6 +1,6 @@
 """The Image Hard Maze's observations for many slots at once, and where they differ from the bare maze.
 
-Each slot's observation is 4 stacked 84x84 frames (`maze_render.ObsPainter`):
+Each slot's observation is 4 stacked 84x84 frames (`render.ObsPainter`):
 channel 3 the newest, channel 0 the oldest, and after a reset three zero
 frames below the first one. A pixel's 4 frames are the 4 bytes of one
 little-endian uint32, oldest lowest: pushing a frame is one shift and one or
@@ -18,7 +18,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from deepga_cli.envs.maze_render import ROBOT_VALUE, ObsPainter
+from deepga_cli.envs.maze.render import ROBOT_VALUE, ObsPainter
 
 OBS_CHANNELS = 4
 _PIXEL_STACK = np.dtype("<u4")  # one pixel's 4 stacked frames, byte k = frame k (0 oldest), little-endian everywhere

@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from deepga_cli.envs.maze import GOAL, GOAL_RADIUS, WALLS
+from deepga_cli.envs.maze.geometry import GOAL, GOAL_RADIUS, WALLS
 
 REGIONS = ("west (start, Trap 2)", "bottom right", "middle corridor", "north of it", "top corridor", "goal")
 

@@ -1,4 +1,4 @@
-"""MuJoCo slots: names, spaces, equality with plain Gymnasium, seeded determinism, refills, the cap; obs stats.
+"""Gymnasium slots (MuJoCo and any other env): names, spaces, equality with plain Gymnasium, determinism, caps; obs stats.
 
 Hopper-v5 (11 numbers in, 3 out; random episodes end in tens of steps) stands
 in for Humanoid wherever the size does not matter. Trajectories are compared
@@ -8,15 +8,17 @@ exactly, step by step.
 import functools
 import subprocess
 import sys
-from types import MappingProxyType
 
 import gymnasium
 import numpy as np
 import pytest
 import torch
 
-from deepga_cli.envs import mujoco, registry
-from deepga_cli.envs.mujoco import ALIASES, GAMES, MujocoSlots, env_info, lookup
+from deepga_cli.envs import registry
+from deepga_cli.envs.gym import MUJOCO_ALIASES as ALIASES
+from deepga_cli.envs.gym import MUJOCO_IDS as GAMES
+from deepga_cli.envs.gym import GymSlots as MujocoSlots
+from deepga_cli.envs.gym import env_info, lookup
 from deepga_cli.envs.registry import EnvSpec
 from deepga_cli.errors import EnvError, UnknownNameError
 
@@ -93,7 +95,7 @@ def test_games_are_gymnasium_mujoco_ids_with_newest_aliases():
     assert ALIASES["Humanoid"] == "Humanoid-v5" and ALIASES["Hopper"] == "Hopper-v5"
     assert GAMES["Humanoid-v4"] == "Humanoid-v4" and GAMES["Humanoid-v5"] == "Humanoid-v5"
     assert "Humanoid-v3" not in GAMES and "Humanoid-v2" not in GAMES  # mujoco-py's: Gymnasium only names them
-    assert "Pendulum-v1" not in GAMES and "Humanoid" not in GAMES
+    assert "Pendulum-v1" not in GAMES and "Humanoid" not in GAMES and "CartPole-v1" not in GAMES
     for env_id in GAMES:
         assert GAMES[env_id] == env_id and gymnasium.spec(env_id).entry_point.startswith("gymnasium.envs.mujoco.")
     assert set(ALIASES.values()) <= set(GAMES)
@@ -107,18 +109,17 @@ def test_lookup_aliases_versions_and_other_gymnasium_ids():
     assert lookup("Frostbite") is None and lookup("NoSuchEnv-v0") is None
 
 
-def test_discrete_and_mujoco_py_ids_are_refused_with_one_line():
-    with pytest.raises(EnvError, match=r"'CartPole-v1' has action space Discrete\(2\).*1-D continuous \(Box\)") as e:
-        lookup("CartPole-v1")
+def test_unsupported_spaces_and_mujoco_py_ids_are_refused_with_one_line():
+    with pytest.raises(EnvError, match=r"'Blackjack-v1' has observation space Tuple\(.*which deepga does not play.*Discrete") as e:
+        lookup("Blackjack-v1")
     assert "\n" not in str(e.value)
     with pytest.raises(EnvError, match=r"'Humanoid-v3' needs mujoco-py.*use 'Humanoid-v5'"):
         lookup("Humanoid-v3")
-    with pytest.raises(EnvError, match="Discrete"):
-        env_info(spec("CartPole-v1"))
+    assert registry.resolve_env("Blackjack-v1").family == "atari"  # ALE's Blackjack comes first, the version ignored
 
 
 def test_importing_builds_no_env():
-    code = "import sys, deepga_cli.envs.mujoco; print('mujoco' in sys.modules, 'gymnasium.envs.mujoco' in sys.modules)"
+    code = "import sys, deepga_cli.envs.gym; print('mujoco' in sys.modules, 'gymnasium.envs.mujoco' in sys.modules)"
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout.split()
     assert out == ["False", "False"]
 
@@ -126,9 +127,9 @@ def test_importing_builds_no_env():
 def test_missing_mujoco_names_the_pip_extra():
     code = (
         "import sys; sys.modules['mujoco'] = None\n"  # as if not installed
-        "from deepga_cli.envs import mujoco\n"
+        "from deepga_cli.envs import gym\n"
         "from deepga_cli.errors import DependencyMissingError\n"
-        "try:\n    mujoco.lookup('Humanoid-v5'); mujoco._facts('Humanoid-v5')\n"
+        "try:\n    gym.lookup('Humanoid-v5'); gym.env_info(gym.EnvSpec('Humanoid-v5', 'mujoco', 'Humanoid-v5'))\n"
         "except DependencyMissingError as e:\n    print(e)\n"
     )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
@@ -227,28 +228,19 @@ def test_argument_errors():
         slots.step(np.zeros((2, 3), np.float32))
 
 
-# --- registry wiring (the lead adds the family to registry.py) ---------------------------------------
+# --- registry wiring -------------------------------------------------------------------------------
 
 
-@pytest.mark.skipif("mujoco" not in registry.FAMILIES, reason="the mujoco family is not in registry.FAMILIES yet")
 def test_resolve_env_keeps_versions():
     assert registry.resolve_env("Humanoid-v4") == spec("Humanoid-v4")
     assert registry.resolve_env("humanoid") == spec("Humanoid-v5")
-    assert registry.resolve_env("Pendulum-v1") == spec("Pendulum-v1")
+    assert registry.resolve_env("Pendulum-v1") == EnvSpec("Pendulum-v1", "gymnasium", "Pendulum-v1")
     assert registry.env_info(registry.resolve_env("Humanoid")).obs_shape == (348,)
     with pytest.raises((UnknownNameError, EnvError)):
         registry.resolve_env("Humanoid-v9")  # not silently Humanoid-v5
 
 
 # --- input normalisation statistics -------------------------------------------------------------------
-
-
-@pytest.fixture
-def family(monkeypatch):
-    """registry.make_slots / env_info dispatching to the mujoco family, wired or not."""
-    if "mujoco" not in registry.FAMILIES:
-        fam = registry.Family("", GAMES, mujoco.PROFILES, mujoco.DEFAULT_PROFILE, "deepga_cli.envs.mujoco", 1000)
-        monkeypatch.setattr(registry, "FAMILIES", MappingProxyType({**registry.FAMILIES, "mujoco": fam}))
 
 
 @pytest.fixture(scope="module")
@@ -260,7 +252,7 @@ def hopper_net():
     return arch, NoiseTable.in_memory(NoiseSpec(length=1 << 17))
 
 
-def test_obs_stats_deterministic_and_independent_of_slots(family, hopper_net):
+def test_obs_stats_deterministic_and_independent_of_slots(hopper_net):
     from deepga_cli.engine.obs_stats import STD_FLOOR, compute_obs_stats
 
     arch, table = hopper_net
@@ -274,7 +266,7 @@ def test_obs_stats_deterministic_and_independent_of_slots(family, hopper_net):
     assert not np.array_equal(other, mean)
 
 
-def test_obs_stats_are_those_of_the_observations_acted_on(family, hopper_net):
+def test_obs_stats_are_those_of_the_observations_acted_on(hopper_net):
     """Against a plain loop: each policy alone in gymnasium.make, stats of the observations it acted on."""
     from deepga_cli.engine.obs_stats import STD_FLOOR, compute_obs_stats, policy_offsets
     from deepga_cli.engine.seeding import episode_seeds

@@ -1,6 +1,6 @@
 """Atari episode slots that reset by restoring a snapshot (Such et al. 2018, Sec. 4.1 and SI "frames").
 
-`SnapshotSlots` is `AtariSlots` (deepga_cli/envs/atari.py) without the ROM
+`SnapshotSlots` is `AtariSlots` (deepga_cli/envs/atari/vector.py) without the ROM
 reload per episode. `AtariSlots` hands a seeded partial reset to ale-py's C++
 vector env, which reloads the ROM (~0.2-0.3 s of CPU: ale-py rebuilds its
 phosphor palette in loadROM), resets the game and plays k NOOP frames, k drawn
@@ -37,17 +37,13 @@ ignored by the contract in both classes.
 from __future__ import annotations
 
 from functools import cache
-from typing import TYPE_CHECKING
 
 import numpy as np
 
-from deepga_cli.envs.atari import (
-    ALE_SEED_MODULUS, DEFAULT_MAX_FRAMES, _ale, _check_int, _profile, UintSlots, _rom_path, check_actions, check_reset_args,
-)
+from deepga_cli.envs.atari.ale import ALE_SEED_MODULUS, ProfileSlots, load_ale, profile_of, rom_path
+from deepga_cli.envs.atari.vector import DEFAULT_MAX_FRAMES
+from deepga_cli.envs.base import EnvSpec, check_actions, check_int, check_reset_args
 from deepga_cli.errors import DependencyMissingError, EnvError
-
-if TYPE_CHECKING:
-    from deepga_cli.envs.registry import EnvSpec
 
 RAW_SHAPE = (210, 160)  # ALE's screen, rows x columns
 _U32 = 2**32
@@ -117,8 +113,8 @@ def _noop_count_slow(seed: int, n: int, threshold: int) -> int:
 @cache
 def _snapshots(game: str, env_id: str, noop_max: int):
     """Per k in 0..noop_max-1: (state, grey screen, ALE episode frame number) after loadROM + reset + k NOOPs."""
-    ale_py = _ale()
-    ale = _new_interface(ale_py, _rom_path(game, env_id))
+    ale_py = load_ale()
+    ale = _new_interface(ale_py, rom_path(game, env_id))
     ale.reset_game()
     out = []
     for _ in range(max(noop_max, 1)):
@@ -138,7 +134,7 @@ def _new_interface(ale_py, rom: str):
     return ale
 
 
-class SnapshotSlots(UintSlots):
+class SnapshotSlots(ProfileSlots):
     """`n_slots` Atari episodes stepped together, reset by snapshot: `AtariSlots`'s API and trajectories.
 
     Args:
@@ -162,16 +158,16 @@ class SnapshotSlots(UintSlots):
     def __init__(self, spec: EnvSpec, n_slots: int, max_frames: int = DEFAULT_MAX_FRAMES, num_threads: int = 1):
         if spec.family != "atari":
             raise EnvError(f"SnapshotSlots plays Atari envs; {spec.id!r} is of family {spec.family!r}")
-        self.spec = spec
-        self.profile = p = _profile(spec)
+        self.spec, self.env_id = spec, spec.id
+        self.profile = p = profile_of(spec)
         if p.fire_reset or p.sticky_actions or p.episodic_life or p.frame_skip < 2 or not p.maxpool:
             raise EnvError(f"SnapshotSlots cannot play profile {spec.profile!r} ({p}); use AtariSlots")
-        self.n_slots = _check_int("n_slots", n_slots, 1, 4096)
-        self.max_frames = _check_int("max_frames", max_frames, 1, 2**31 - 1)
-        _check_int("num_threads", num_threads, 1, 1024)
+        self.n_slots = check_int("n_slots", n_slots, 1, 4096)
+        self.max_frames = check_int("max_frames", max_frames, 1, 2**31 - 1)
+        check_int("num_threads", num_threads, 1, 1024)
         self._cv2 = _cv2()
-        ale_py = _ale()
-        rom = _rom_path(spec.game, spec.id)
+        ale_py = load_ale()
+        rom = rom_path(spec.game, spec.id)
         self._snap = _snapshots(spec.game, spec.id, p.noop_max)
         self._ales = [_new_interface(ale_py, rom) for _ in range(self.n_slots)]  # one emulator per slot
         first = self._ales[0]
@@ -184,11 +180,6 @@ class SnapshotSlots(UintSlots):
         self._pending = np.zeros(self.n_slots, dtype=np.int64)  # no-op frames not yet reported
         self._active = np.zeros(self.n_slots, dtype=bool)  # slot has an episode in progress
         self.noop_frames = np.zeros(self.n_slots, dtype=np.int64)  # no-op frames of each slot's latest reset
-        self._closed = False
-
-    def _check_open(self) -> None:
-        if self._closed:
-            raise EnvError(f"SnapshotSlots of {self.spec.id!r} is closed; make a new one")
 
     def _push(self, slot: int) -> None:
         """The C++ process_screen: max the two raw frames into the first, resize it, push it on the stack."""
@@ -271,6 +262,8 @@ class SnapshotSlots(UintSlots):
         self._active &= ~done
         return self._stack.copy().transpose(0, 2, 3, 1), rewards, done, frames
 
+    renders = True
+
     def render(self, slot: int) -> np.ndarray:
         """The slot's screen at full resolution: ALE's `getScreenRGB`, uint8 (210, 160, 3), a fresh array.
 
@@ -280,16 +273,9 @@ class SnapshotSlots(UintSlots):
         screen back, so a recorder takes one frame per step.
         """
         self._check_open()
-        slot = _check_int("slot", slot, 0, self.n_slots - 1)
+        slot = check_int("slot", slot, 0, self.n_slots - 1)
         return self._ales[slot].getScreenRGB()
 
-    def close(self) -> None:
-        """Drop the emulators; the slots cannot be used afterwards."""
+    def _release(self) -> None:
+        """Drop the emulators."""
         self._ales = []
-        self._closed = True
-
-    def __enter__(self) -> SnapshotSlots:
-        return self
-
-    def __exit__(self, *exc) -> None:
-        self.close()
