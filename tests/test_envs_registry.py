@@ -129,3 +129,28 @@ def test_envs_import_no_higher_layer():
                 names = [node.module]
             for name in names:
                 assert not name.startswith(forbidden), f"{path.name} imports {name}"
+
+
+def test_each_familys_facts_are_on_its_entry_and_agree_with_its_modules():
+    from deepga_cli.envs.atari import PROFILES as ATARI_PROFILES
+    from deepga_cli.envs.maze import EPISODE_STEPS, GAMES, PROFILES
+    from deepga_cli.policies.registry import ARCHITECTURES
+
+    atari, maze = FAMILIES["atari"], FAMILIES["maze"]
+    assert set(atari.profiles) == set(ATARI_PROFILES) | set(atari.profile_modules)  # deepga-v1 defined, paper-2018 moved
+    assert (atari.max_frames, atari.test_max_frames) == (20_000, 400_000)  # the paper's caps (Sec. 4.1)
+    assert GAMES is maze.names() or dict(GAMES) == dict(maze.names())
+    assert PROFILES == maze.profiles and EPISODE_STEPS == maze.max_frames == 400
+    for family in FAMILIES.values():
+        assert set(family.networks) <= {"image", "vector"} and set(family.networks.values()) <= set(ARCHITECTURES)
+        assert family.test_max_frames >= family.max_frames and family.start
+
+
+def test_listing_names_loads_no_family_module():
+    import subprocess
+    import sys
+
+    code = ("import sys; from deepga_cli.envs import env_names, resolve_env; env_names('atari'); resolve_env('Pong');"
+            " print(sorted(m for m in ('gymnasium', 'ale_py', 'torch', 'deepga_cli.envs.maze') if m in sys.modules))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout.strip()
+    assert out == "[]"

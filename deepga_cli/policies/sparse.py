@@ -1,7 +1,7 @@
 """Forward passes of observations that equal a known background but for a few entries, bit for bit as dense.
 
 The Image Hard Maze's frames are the same maze every step with the robot's
-disk drawn over it (`deepga_cli.envs.maze_frames`): of an 84x84x4 observation
+disk drawn over it (`deepga_cli.envs.maze.frames`): of an 84x84x4 observation
 only ~150 of the 28,224 bytes differ from the bare maze, and they fall in a
 few of the first conv layer's windows (1-4 of conv-tiny's 100 on random
 drives). The other windows hold the background, so their outputs are those
