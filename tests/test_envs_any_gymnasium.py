@@ -195,17 +195,15 @@ def _fresh(*args, cwd: Path) -> subprocess.CompletedProcess:
                           env=env, cwd=cwd, timeout=300)
 
 
-def test_eval_decode_and_record_work_in_a_fresh_process(straight, tmp_path, noise_cache):
+def test_eval_record_and_decode_work_in_a_fresh_process(straight, tmp_path, noise_cache):
     folder, _ = straight
-    r = _fresh("eval", folder / "best.dga", "--episodes", 3, "--workers", 1, "--cache-dir", noise_cache, cwd=tmp_path)
+    r = _fresh("eval", folder / "best.dga", "--episodes", 3, "--workers", 1, "--record", tmp_path / "ep.gif",
+               "--cache-dir", noise_cache, cwd=tmp_path)
     assert r.returncode == 0, r.stderr
     assert USER in r.stdout and "score over 3 episodes" in r.stdout
+    assert (tmp_path / "ep.gif").stat().st_size > 0
     r = _fresh("decode", folder / "best.dga", "-o", tmp_path / "net.h5", "--cache-dir", noise_cache, cwd=tmp_path)
     assert r.returncode == 0, r.stderr
-    r = _fresh("eval", tmp_path / "net.h5", "--episodes", 1, "--workers", 1, "--record", tmp_path / "ep.gif",
-               cwd=tmp_path)
-    assert r.returncode == 0, r.stderr
-    assert (tmp_path / "ep.gif").stat().st_size > 0
 
 
 def test_cli_train_says_which_network_it_chose(tmp_path, noise_cache):

@@ -63,7 +63,8 @@ def test_sigma_schedule_is_in_every_mutation_and_decodes_exactly(hop):
         assert np.array_equal(decode(g, pop.arch, run.table), decode_naive(g, pop.arch, run.table))
 
 
-@pytest.mark.parametrize("env,needle", [("CartPole-v1", "continuous"), ("Humanoid-v9", "not known")])
+@pytest.mark.parametrize("env,needle", [("user_envs:DictObservations-v0", "observation space Dict"),
+                                        ("Humanoid-v9", "not known")])
 def test_bad_continuous_env_is_one_clear_line(env, needle, tmp_path, noise_cache):
     r = CliRunner().invoke(cli, ["train", "--env", env, "--arch", "mlp", "--noise-length", str(1 << 22),
                                  "--cache-dir", str(noise_cache), "--out", str(tmp_path / "x")])
