@@ -27,6 +27,7 @@ import difflib
 import importlib
 import importlib.util
 import json
+import re
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from functools import cache
@@ -135,10 +136,12 @@ FAMILIES: Mapping[str, Family] = MappingProxyType({
 })
 
 
+_VERSION = re.compile(r"-v\d+$", re.IGNORECASE)  # "ALE/Pong-v5": the suffix picks no settings for Atari
+
+
 def _unversioned(name: str) -> str:
-    """`name` without a "-vN" suffix: "ALE/Pong-v5" -> "ALE/Pong" (the suffix picks no settings for Atari)."""
-    base, sep, version = name.rpartition("-v")
-    return base if sep and version.isdigit() else name
+    """`name` without a "-vN" suffix: "ALE/Pong-v5" -> "ALE/Pong"."""
+    return _VERSION.sub("", name)
 
 
 @cache
