@@ -219,3 +219,17 @@ def test_cli_refuses_an_unsupported_space_in_one_line(tmp_path, noise_cache):
     r = CliRunner().invoke(cli, ["train", "--env", "user_envs:DictObservations-v0", "--out", tmp_path / "run",
                                  "--cache-dir", noise_cache])
     assert_one_error_line(r, "user_envs:DictObservations-v0", "observation space Dict", "it plays")
+
+
+def test_a_missing_render_dependency_is_one_clear_error(monkeypatch):
+    from deepga_cli.errors import DependencyMissingError
+
+    def render():
+        raise gymnasium.error.DependencyNotInstalled('pygame is not installed, run `pip install "gymnasium[classic-control]"`')
+
+    with make_slots(resolve_env("CartPole-v1"), 1, 50) as slots:
+        slots.reset_slots(np.array([0]), np.array([1]))
+        assert slots.renders and slots.metadata["render_fps"] == 50
+        monkeypatch.setattr(slots._envs[0], "render", render)
+        with pytest.raises(DependencyMissingError, match=r"'CartPole-v1' cannot draw its frames \(pygame"):
+            slots.render(0)

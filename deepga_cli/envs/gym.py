@@ -427,7 +427,11 @@ class GymSlots(Slots):
         env = self._live()[check_int("slot", slot, 0, self.n_slots - 1)]
         if env.render_mode is None:
             env.render_mode = "rgb_array"
-        frame = env.render()
+        gymnasium = _gymnasium()
+        try:
+            frame = env.render()
+        except (ImportError, gymnasium.error.DependencyNotInstalled) as e:
+            raise DependencyMissingError(f"env {self.env_id!r} cannot draw its frames ({e}); install what it names") from None
         if frame is None:
             raise EnvError(f"env {self.env_id!r} draws no 'rgb_array' frames; it cannot be recorded")
         return np.asarray(frame, dtype=np.uint8)
