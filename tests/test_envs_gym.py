@@ -289,3 +289,13 @@ def test_obs_stats_are_those_of_the_observations_acted_on(hopper_net):
     seen = np.stack(seen).astype(np.float64)
     np.testing.assert_allclose(mean, seen.mean(axis=0), rtol=1e-5, atol=1e-6)
     np.testing.assert_allclose(std, np.maximum(seen.std(axis=0), STD_FLOOR), rtol=1e-4, atol=1e-6)
+
+
+def test_ale_ids_in_gymnasiums_registry_are_left_to_the_atari_family():
+    """Once ale_py is imported its ids are in Gymnasium's registry: the lookup still answers as before."""
+    import ale_py
+
+    gymnasium.register_envs(ale_py)
+    assert "Frostbite-v4" in gymnasium.registry
+    assert lookup("Frostbite") is None and lookup("ALE/Frostbite-v5") is None
+    assert registry.resolve_env("Frostbite-v4").family == "atari"

@@ -131,7 +131,12 @@ def _import_module(module: str, typed: str) -> None:
 
 
 def _registered(name: str, registry) -> str | None:
-    """The registered id `name` means: exact, differing only in case, or an unversioned name's newest version."""
+    """The registered id `name` means: exact, differing only in case, or an unversioned name's newest version.
+
+    ale-py's ids (registered once ale_py is imported) are left to the Atari family, which plays them with
+    deepga's own preprocessing, so the answer never depends on what was imported before.
+    """
+    registry = {k: v for k, v in registry.items() if not str(v.entry_point).startswith("ale_py")}
     if name in registry:
         return name
     by_lower = {k.lower(): k for k in registry}
