@@ -23,7 +23,7 @@ from deepga_cli.envs.maze import (
 from deepga_cli.envs.registry import FAMILIES, EnvSpec
 from deepga_cli.errors import ConfigError, EnvError
 
-REFERENCE = Path("/work/shared/reference/hard_maze.json")
+REFERENCE = Path(__file__).parent / "data" / "hard_maze.json"  # the original maze file's numbers (tests/data/README.md)
 D0 = math.hypot(START[0] - GOAL[0], START[1] - GOAL[1])  # sqrt(26921) = 164.076...
 GAMES = ["hard-maze", "image-hard-maze"]
 GYM_IDS = {short: FAMILIES["maze"].env_id(short) for short in FAMILIES["maze"].names()}
@@ -67,9 +67,7 @@ def test_gymnasium_registers_exactly_the_ids_of_deepgas_registry_entry():
 
 
 def test_geometry_matches_the_reference():
-    if not REFERENCE.exists():
-        pytest.skip("shared/reference/hard_maze.json is not on this machine")
-    ref = json.loads(REFERENCE.read_text())
+    ref = json.loads(REFERENCE.read_text())  # shipped with the tests: a missing file fails, never skips
     geo = maze.geometry()
     np.testing.assert_array_equal(WALLS, np.array(ref["walls"], dtype=np.float64))
     assert geo.start == tuple(ref["start"]) and geo.goal == tuple(ref["goal"])

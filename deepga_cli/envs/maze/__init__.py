@@ -3,7 +3,7 @@
 A wheeled robot (radius 8) starts bottom left facing right and must reach the
 goal top left within 400 steps; reward-driven search is lured into Trap 2,
 the dead end closest to the goal as the crow flies. The geometry and the
-dynamics are those of shared/reference/hard_maze.json (in `geometry`; a test
+dynamics are those of tests/data/hard_maze.json (in `geometry`; a test
 checks the copy). Coordinates are maze units, x to the right, y DOWNWARD (as
 in the original file); a heading of 0 degrees faces +x, 90 faces +y (down on
 the picture), so a positive turn is clockwise on the picture.

@@ -1,6 +1,6 @@
 """The Hard Maze's geometry as data (Lehman & Stanley 2011; Such et al. 2018, Sec. 4.3): walls, start, goal.
 
-Copied from shared/reference/hard_maze.json (tests/test_envs_maze.py checks
+Copied from tests/data/hard_maze.json (tests/test_envs_maze.py checks
 the copy). Coordinates are maze units, x to the right, y DOWNWARD (as in the
 original file); a heading of 0 degrees faces +x, 90 faces +y (down on the
 picture). A leaf: the dynamics, the frames, the renderer and the route
