@@ -1,6 +1,6 @@
 """Evaluators: play a strategy's tasks inline or in worker processes; same interface, same results.
 
-Only seeds cross process boundaries (DESIGN.md invariant 3): each generation
+Only seeds cross process boundaries (docs/design.md, invariant 3): each generation
 the parents are broadcast as seed lists, then every episode travels as a
 reference to its parent plus one (offset, sigma) pair and a reset seed; each
 worker rebuilds weights from the shared memory-mapped noise table.  Workers
@@ -130,7 +130,8 @@ def _worker_main(wid: int, setup: WorkerSetup, ctrl, tasks_q, results_q) -> None
             results_q.put(("done", wid))
         runner.close()
     except BaseException as e:  # report, don't hang the driver
-        results_q.put(("error", wid, f"{type(e).__name__}: {e}", traceback.format_exc()))
+        typed = e if isinstance(e, DeepgaError) else None  # a deliberate error (a damaged table) travels as itself
+        results_q.put(("error", wid, f"{type(e).__name__}: {e}", traceback.format_exc(), typed))
 
 
 class ProcessEvaluator:
@@ -169,6 +170,8 @@ class ProcessEvaluator:
                     ) from None
                 continue
             if msg[0] == "error":
+                if msg[4] is not None:
+                    raise msg[4]
                 raise EvaluatorError(f"evaluation worker {msg[1]} failed: {msg[2]}\n{msg[3]}")
             return msg
 

@@ -1,7 +1,7 @@
 """Forward passes of observations that equal a known background but for a few entries, bit for bit as dense.
 
 The Image Hard Maze's frames are the same maze every step with the robot's
-disk drawn over it (`deepga_cli.envs.maze_frames`): of an 84x84x4 observation
+disk drawn over it (`deepga_cli.envs.maze.frames`): of an 84x84x4 observation
 only ~150 of the 28,224 bytes differ from the bare maze, and they fall in a
 few of the first conv layer's windows (1-4 of conv-tiny's 100 on random
 drives). The other windows hold the background, so their outputs are those
@@ -19,7 +19,7 @@ assumed (`rows_independent`: random weights and windows, every row count this
 path uses against the dense path's matrices), once per architecture, device
 and thread count; where it fails, or a call touches too many windows to gain,
 `forward` runs the dense path itself. So a run, its `eval` and an exported net
-agree exactly whichever path played them (DESIGN.md invariants 1-2).
+agree exactly whichever path played them (docs/design.md, invariants 1-2).
 """
 
 from __future__ import annotations
