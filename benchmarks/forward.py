@@ -13,7 +13,7 @@ individual (a training episode's shape):
   individual) against `nn.Conv2d` (the backend torch picks for it is
   printed: oneDNN "Mkldnn" or its own im2col "Slow2d"), and the big dense
   layer as deepga runs it (a GEMM of 2 rows: one row alone takes MKL's
-  matrix-vector path, whose bits differ, DESIGN.md invariant 2) against
+  matrix-vector path, whose bits differ from the same row among others) against
   `nn.Linear` with batch 1 (that matrix-vector path);
 - the bits: deepga's outputs are the same whatever K (checked here), while
   the plain module's differ from them in the last bits (a different kernel:
