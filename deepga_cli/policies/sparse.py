@@ -1,7 +1,7 @@
 """Forward passes of observations that equal a known background but for a few entries, bit for bit as dense.
 
 The Image Hard Maze's frames are the same maze every step with the robot's
-disk drawn over it (`deepga_cli.envs.maze_frames`): of an 84x84x4 observation
+disk drawn over it (`deepga_cli.envs.maze.frames`): of an 84x84x4 observation
 only ~150 of the 28,224 bytes differ from the bare maze, and they fall in a
 few of the first conv layer's windows (1-4 of conv-tiny's 100 on random
 drives). The other windows hold the background, so their outputs are those
@@ -63,7 +63,6 @@ class BackgroundPolicy(BatchedPolicy):
         self._windows = first.out_hw[0] * first.out_hw[1]
         self.base_size = self._windows * first.units
         self.max_rows = max(2, self._windows // 2)  # windows per individual beyond which the dense path is as cheap
-        self._key = (repr(arch), str(self.device))  # rows_independent's cache key, but for the thread count
         # flat offsets of a window's entries from its corner in the padded input, (kh, kw, C) order, counted in
         # int32 words when a pixel's channels make whole words (4 uint8 channels: one word)
         _, _, left, right = first.pads
