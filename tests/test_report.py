@@ -347,6 +347,14 @@ def test_runs_of_different_configurations_are_not_pooled(invoke, tmp_path):
     assert parse_markdown_tables(r.output)[1][0] == ["game", "GA", "tiny"]  # the rest is one configuration
 
 
+def test_a_label_that_matches_no_run_is_one_error_line(invoke, tmp_path):
+    runs = [make_run(tmp_path, f"small-{s}", seed=s, eval_mean=1.0) for s in range(2)]
+    for cmd in (("report", "--markdown"), ("plot", "-o", tmp_path / "c.png")):
+        r = invoke(*cmd[:1], *runs, "--label", "tiny=*smal-*", *cmd[1:])  # a typo used to pool nothing, silently
+        assert_one_error_line(r, "--label tiny=*smal-* matches none of the runs")
+        assert not (tmp_path / "c.png").exists()
+
+
 def test_plot_and_report_skip_what_is_not_a_finished_run_with_one_warning(invoke, two_games, tmp_path):
     junk = tmp_path / "junk"
     junk.mkdir()

@@ -179,12 +179,17 @@ def group_runs(runs: list[RunData], labels=()) -> list[RunData]:
     each configuration is its own group named by the options that differ ("GA (population=24, sigma=0.01)").
     `labels` ``(name, glob)`` put the runs whose folder (path or name) matches the glob in the group `name` first.
     """
-    def labelled(run: RunData) -> str | None:
-        for name, pattern in labels:
-            if fnmatch.fnmatch(str(run.folder), pattern) or fnmatch.fnmatch(run.folder.name, pattern):
-                return name
-        return None
+    def matches(run: RunData, pattern: str) -> bool:
+        return fnmatch.fnmatch(str(run.folder), pattern) or fnmatch.fnmatch(run.folder.name, pattern)
 
+    def labelled(run: RunData) -> str | None:
+        return next((name for name, pattern in labels if matches(run, pattern)), None)
+
+    for name, pattern in labels:  # a glob that matches nothing is a typo, not an empty group
+        if not any(matches(r, pattern) for r in runs):
+            shown = ", ".join(str(r.folder) for r in runs[:3]) + (", ..." if len(runs) > 3 else "")
+            raise ConfigError(f"--label {name}={pattern} matches none of the runs ({shown}); the glob is matched"
+                              " against each folder as given and against its name, e.g. --label 'GA small=*small-*'")
     configs: dict[str, dict[str, dict]] = {}  # algo -> config key -> config
     for run in runs:
         if labelled(run) is None:
