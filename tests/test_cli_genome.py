@@ -267,7 +267,12 @@ def test_truncated_file(run, cache, tmp_path):
 def test_not_a_dga_file(run, tmp_path):
     p = tmp_path / "weights.h5"
     p.write_bytes(b"\x89HDF\r\n\x1a\n" + bytes(100))
-    assert_one_error_line(run("info", p), "not a .dga file")
+    assert_one_error_line(run("info", p), "not a .dga file but an HDF5 file", "give the .dga genome")
+    for name in ("weights.npz", "net.pt"):  # both zip archives
+        (tmp_path / name).write_bytes(b"PK\x03\x04" + bytes(100))
+        assert_one_error_line(run("decode", tmp_path / name, "-o", tmp_path / "w.h5"), "a zip archive (a .npz or .pt")
+    p.write_bytes(b"GIF89a" + bytes(100))  # anything else: what it starts with
+    assert_one_error_line(run("info", p), "not a .dga file: starts with b'GIF89a")
 
 
 def test_wrong_noise_file(run, tmp_path):

@@ -251,13 +251,25 @@ def loads(data: bytes, path: str | None = None) -> GenomeFile | PopulationFile:
         raise
 
 
+# What a file given in place of a genome usually is: deepga's own exports (the fix is to give the .dga they came from).
+_OTHER_FORMATS = ((b"\x89HDF\r\n\x1a\n", "an HDF5 file (a `deepga decode` weights export?)"),
+                  (b"PK\x03\x04", "a zip archive (a .npz or .pt weights export?)"))
+
+
+def _bad_magic(magic: bytes) -> DgaBadMagicError:
+    what = next((name for start, name in _OTHER_FORMATS if magic.startswith(start)), None)
+    if what is None:
+        return DgaBadMagicError(f"not a .dga file: starts with {magic!r}, expected {MAGIC!r}")
+    return DgaBadMagicError(f"not a .dga file but {what}; give the .dga genome (a run's best.dga or elite.dga)")
+
+
 def _loads(data: memoryview) -> GenomeFile | PopulationFile:
     n = len(data)
     if n < PREAMBLE.size + DIGEST:
         raise DgaTruncatedError(f"file is {n} bytes, shorter than the 48-byte minimum (truncated)")
     magic, version, kind, flags, hlen = PREAMBLE.unpack_from(data)
     if magic != MAGIC:
-        raise DgaBadMagicError(f"not a .dga file: starts with {bytes(magic)!r}, expected {MAGIC!r}")
+        raise _bad_magic(bytes(magic))
     if version != VERSION:
         raise DgaUnsupportedVersionError(f"format version {version} is not supported (this deepga reads version 1); upgrade deepga")
     if kind not in (KIND_GENOME, KIND_POPULATION):
