@@ -43,7 +43,8 @@ import numpy as np  # noqa: E402
 
 from deepga_cli.engine import run as run_mod  # noqa: E402
 from deepga_cli.engine.config import RunOptions, TrainConfig  # noqa: E402
-from deepga_cli.engine.evaluator import InlineEvaluator, ProcessEvaluator, WorkerSetup, _episodes, encode  # noqa: E402
+from deepga_cli.engine.evaluator import InlineEvaluator, ProcessEvaluator, WorkerSetup, episodes_of  # noqa: E402
+from deepga_cli.engine.wire import encode  # noqa: E402
 from deepga_cli.engine.ray_evaluator import RayEvaluator  # noqa: E402
 from deepga_cli.engine.strategies import Outcome  # noqa: E402
 from deepga_cli.genome.noise import PAPER_LENGTH, NoiseSpec, NoiseTable  # noqa: E402
@@ -165,7 +166,7 @@ def driver_at_1000(args, tmp: Path, cache: Path, fps: float, ep_frames: float) -
     parents = s.parents
     t0 = time.perf_counter()
     index = {g: i for i, g in enumerate(parents)}
-    items = [(k, encode(g, index), seed) for k, g, seed in _episodes(tasks)]
+    items = [(e.key, encode(e.genome, index), e.seed) for e in episodes_of(tasks)]
     wire_parents = [encode(g, {}) for g in parents]
     t["encode"] = time.perf_counter() - t0
     sent = {}

@@ -68,14 +68,14 @@ def test_json_keys_and_scores_that_differ(reference):
     assert all(f < CAP + 30 for f in s["episode_frames"])  # games end before the cap
 
 
-@pytest.mark.parametrize("workers, chunk", [(1, 1), (2, 3)])
-def test_chunking_does_not_change_scores(files, reference, workers, chunk):
+@pytest.mark.parametrize("workers, slots", [(1, 1), (2, 3)])
+def test_workers_and_slots_do_not_change_scores_and_progress_moves_per_episode(files, reference, workers, slots):
     _, gf, table = files
     calls = []
-    s = ev.evaluate(gf, table, EPISODES, max_frames=CAP, workers=workers, slots=2, chunk=chunk,
+    s = ev.evaluate(gf, table, EPISODES, max_frames=CAP, workers=workers, slots=slots,
                     progress=lambda done, total: calls.append((done, total)))
     assert list(s.scores) == reference["scores"] and list(s.frames) == reference["episode_frames"]
-    assert calls == [(done, EPISODES) for done in [0, *range(chunk, EPISODES, chunk), EPISODES]]
+    assert calls == [(done, EPISODES) for done in range(EPISODES + 1)]  # every finished episode, as it ends
 
 
 def test_h5_scores_equal_the_genome_scores(files, noise_cache, reference):
@@ -90,7 +90,7 @@ def test_h5_in_worker_processes_equals_inline(files, reference):
     s = ev.evaluate_net(ev.load_net(files[0] / "g.h5"), EPISODES, max_frames=CAP, workers=2, slots=1,
                         progress=lambda done, total: calls.append(done))
     assert list(s.scores) == reference["scores"] and list(s.frames) == reference["episode_frames"]
-    assert calls == list(range(EPISODES + 1))  # one job per slot's worth: here one episode each
+    assert calls == list(range(EPISODES + 1))  # every finished episode, as it ends
 
 
 def test_record_gif_is_episode_0(files, noise_cache, reference, tmp_path):

@@ -1,9 +1,26 @@
-"""Rendering a training run: a rich live display on a terminal, plain lines elsewhere."""
+"""Rendering a training run: a rich live display on a terminal, plain lines elsewhere.
+
+Progress moves with every finished episode (`GenerationProgress`), not once
+per generation: the label names the generation being played and its phase,
+the bar shows how far the run is against whichever limit ends it first
+(frames or generations), and the ETA divides what is left by the run's own
+average rate since this command started (no sliding window, so an ETA
+appears even when one generation takes hours). Off a terminal a plain
+progress line is printed at least every `PLAIN_EVERY_S` seconds during a
+generation, besides the line per generation. Every time comes from `clock`,
+so tests render with a fake one.
+"""
 
 from __future__ import annotations
 
+import time
+
 from rich.console import Console
-from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
+from rich.progress import BarColumn, Progress, TextColumn
+
+PLAIN_EVERY_S = 30.0  # off a terminal: a progress line at least this often during a long generation
+REFRESH_S = 0.1  # on a terminal: redraw at most this often (episodes may end thousands of times a second)
+NO_FRAME_LIMIT = 10**12  # presets that end on a generation limit carry this placeholder frame budget
 
 
 def record_line(r: dict, budget: int) -> str:
@@ -13,40 +30,129 @@ def record_line(r: dict, budget: int) -> str:
             f"  elite {r['elite_score']:>9.1f}  best elite {r['best_score']:>9.1f}")
 
 
-class TrainDisplay:
-    """Shows records as they come: a progress bar with ETA on a terminal, lines otherwise."""
+def clock_text(seconds: float | None) -> str:
+    """H:MM:SS (days as 'Nd H:MM:SS'), or -:--:-- when unknown."""
+    if seconds is None:
+        return "-:--:--"
+    s = int(round(seconds))
+    d, s = divmod(s, 86400)
+    h, s = divmod(s, 3600)
+    m, s = divmod(s, 60)
+    return (f"{d}d " if d else "") + f"{h}:{m:02d}:{s:02d}"
 
-    def __init__(self, console: Console, run, quiet: bool = False):
-        self.console, self.run, self.quiet = console, run, quiet
+
+class Pace:
+    """How far a run is and when it ends, from its own average rate since `start`.
+
+    A run ends at the first limit it reaches: `frames` game frames, or
+    `generations` (if set). Its position on each is frames played and
+    generations done, the current one counted by its finished episodes.
+    """
+
+    def __init__(self, frames_budget: int, generations: int | None, frames: int, generation_pos: float, now: float):
+        self.frames_budget, self.generations = frames_budget, generations
+        self.start = (frames, generation_pos, now)
+
+    def fraction(self, frames: int, generation_pos: float) -> float:
+        f = frames / self.frames_budget
+        if self.generations:
+            f = max(f, generation_pos / self.generations)
+        return min(1.0, f)
+
+    def eta(self, frames: int, generation_pos: float, now: float) -> float | None:
+        """Seconds left at the run's average rate so far; None until something was played."""
+        f0, g0, t0 = self.start
+        dt = now - t0
+        if dt <= 0:
+            return None
+        etas = []
+        if frames > f0:
+            etas.append(max(0.0, self.frames_budget - frames) / ((frames - f0) / dt))
+        if self.generations and generation_pos > g0:
+            etas.append(max(0.0, self.generations - generation_pos) / ((generation_pos - g0) / dt))
+        return min(etas) if etas else None
+
+
+class TrainDisplay:
+    """Shows episodes and records as they come: a progress bar with ETA on a terminal, lines otherwise."""
+
+    def __init__(self, console: Console, run, quiet: bool = False, clock=time.monotonic):
+        self.console, self.run, self.quiet, self.clock = console, run, quiet, clock
         self.out = Console(file=console.file, highlight=False, soft_wrap=True)  # the summary prints even when quiet
         self.last = None
         self.live = console.is_terminal and not quiet
         self.progress = None
+        self.info = ""
 
     def __enter__(self):
-        c = self.run.config
+        c, run = self.run.config, self.run
         if not self.quiet:
+            limit = f"budget {c.frames:,} frames" if c.frames < NO_FRAME_LIMIT else "no frame limit"
+            if c.generations:
+                limit += f", {c.generations:,} generations"
             self.console.print(
-                f"[bold]deepga train[/] {c.algo} on {self.run.env_spec.id}: {self.run.arch.name} "
-                f"({self.run.arch.n_params:,} params), N={c.population} T={c.truncation} sigma={c.sigma:g}, "
-                f"budget {c.frames:,} frames -> {self.run.folder}")
+                f"[bold]deepga train[/] {c.algo} on {run.env_spec.id}: {run.arch.name} "
+                f"({run.arch.n_params:,} params), N={c.population} T={c.truncation} sigma={c.sigma:g}, "
+                f"{limit} -> {run.folder}")
+        now = self.clock()
+        self.pace = Pace(c.frames, c.generations, run.frames_total, float(run.strategy.generation), now)
+        self.last_line = self.last_draw = now
         if self.live:
             self.progress = Progress(
-                TextColumn("gen {task.fields[gen]}"), BarColumn(), TextColumn("{task.completed:,.0f}/{task.total:,.0f} frames"),
-                TimeElapsedColumn(), TimeRemainingColumn(), TextColumn("{task.fields[info]}"),
-                console=self.console, transient=False)
+                TextColumn("{task.fields[label]}"), BarColumn(), TextColumn("{task.fields[stats]}"),
+                TextColumn("ETA {task.fields[eta]}"), TextColumn("{task.fields[info]}"),
+                console=self.console, transient=False, auto_refresh=False, get_time=self.clock)
             self.progress.start()
-            self.task = self.progress.add_task("train", total=c.frames, completed=self.run.frames_total,
-                                               gen=self.run.strategy.generation, info="")
+            g = run.strategy.generation + 1
+            self.task = self.progress.add_task("train", total=1000, label=f"gen {g}", stats="", eta=clock_text(None),
+                                               info="", completed=1000 * self.pace.fraction(run.frames_total, g - 1))
+            self.progress.refresh()
         return self
 
+    def _texts(self, p) -> tuple[str, str, str, float]:
+        """(label, stats, eta, fraction of the run) after progress `p`."""
+        c = self.run.config
+        pos = p.generation - 1 + p.episodes_done / max(1, p.episodes_total)
+        now = self.clock()
+        gens = f"/{c.generations:,}" if c.generations else ""
+        label = f"gen {p.generation:,}{gens} {p.phase}"
+        run_frames = f"{p.run_frames:,}/{c.frames:,}" if c.frames < NO_FRAME_LIMIT else f"{p.run_frames:,}"
+        stats = (f"{p.episodes_done:,}/{p.episodes_total:,} episodes, {p.generation_frames:,} frames;"
+                 f" run {run_frames} frames")
+        return label, stats, clock_text(self.pace.eta(p.run_frames, pos, now)), self.pace.fraction(p.run_frames, pos)
+
+    def episode(self, p) -> None:
+        """One more finished episode (`generation.GenerationProgress`)."""
+        if self.quiet:
+            return
+        now = self.clock()
+        if self.progress is not None:
+            if now - self.last_draw < REFRESH_S and p.episodes_done < p.episodes_total:
+                return
+            label, stats, eta, f = self._texts(p)
+            self.progress.update(self.task, completed=1000 * f, label=label, stats=stats, eta=eta, info=self.info)
+            self.progress.refresh()
+            self.last_draw = now
+        elif now - self.last_line >= PLAIN_EVERY_S:
+            label, stats, eta, _ = self._texts(p)
+            self.console.print(f"{label}: {stats}; ETA {eta}")
+            self.last_line = now
+
     def update(self, r: dict) -> None:
+        """A finished generation's record."""
         self.last = r
         if self.quiet:
             return
+        self.last_line = self.clock()
         if self.progress is not None:
-            self.progress.update(self.task, completed=min(r["frames"], self.run.config.frames), gen=r["generation"],
-                                 info=f"{r['fps']:,.0f} f/s  best {r['train_best']:.0f}  elite {r['elite_score']:.1f}")
+            self.info = f"{r['fps']:,.0f} f/s  best {r['train_best']:.0f}  elite {r['elite_score']:.1f}"
+            c = self.run.config
+            g = r["generation"]
+            eta = self.pace.eta(r["frames"], float(g), self.clock())
+            self.progress.update(self.task, completed=1000 * self.pace.fraction(r["frames"], g), info=self.info,
+                                 label=f"gen {g + 1:,}" + (f"/{c.generations:,}" if c.generations else ""),
+                                 eta=clock_text(eta))
+            self.progress.refresh()
         else:
             self.console.print(record_line(r, self.run.config.frames))
 
@@ -58,6 +164,8 @@ class TrainDisplay:
     def summary(self) -> None:
         s = self.run.strategy
         folder = self.run.folder
+        if self.run.stopped is not None:
+            return
         if s.best is None:
             self.out.print(f"nothing to do: the budget of {self.run.config.frames:,} frames is already spent")
             return

@@ -3,12 +3,14 @@
 from __future__ import annotations
 
 import json
+import sys
 from pathlib import Path
 
 import click
 
 from deepga_cli.cli.common import build_progress, console
 from deepga_cli.cli.render import TrainDisplay
+from deepga_cli.cli.stopping import StopOnSignal
 from deepga_cli.engine.config import ALGORITHMS, SEED_MODES, RunOptions
 from deepga_cli.engine.presets import PRESETS, TEST_EPISODES
 from deepga_cli.envs import FAMILIES
@@ -104,6 +106,9 @@ def _speed_options(f):
     f = click.option("--quiet", is_flag=True, help="Print only the final summary.")(f)
     f = click.option("--cache-dir", type=click.Path(file_okay=False, path_type=Path), envvar="DEEPGA_CACHE_DIR",
                      default=None, show_envvar=True, help="Cache folder for noise tables.")(f)
+    f = click.option("--checkpoint-every", type=click.FloatRange(min=0, min_open=True), default=60.0,
+                     show_default=True, metavar="SECONDS",
+                     help="Also checkpoint the episodes finished so far this often inside a generation.")(f)
     return f
 
 
@@ -115,11 +120,14 @@ def _speed_options(f):
 @click.option("--force", is_flag=True, help="Overwrite an existing run in --out.")
 @click.option("--test-episodes", type=click.IntRange(0), default=None,
               help="Test episodes to score best.dga with at the end [default: from the preset; quickstart 8].")
-def train_cmd(preset, workers, slots, device, ray_address, quiet, cache_dir, out, force, test_episodes, **values):
+def train_cmd(preset, workers, slots, device, ray_address, quiet, cache_dir, checkpoint_every, out, force,
+              test_episodes, **values):
     """Train with the GA (or random search) until the frame budget is spent.
 
     Writes a run folder: config.json, log.jsonl, elite.dga, best.dga and
-    checkpoint.dga (every generation, atomically); `deepga resume` continues it.
+    checkpoint.dga (every generation and every --checkpoint-every seconds,
+    atomically). Ctrl-C or SIGTERM stops it cleanly (exit 130 / 143);
+    `deepga resume` continues it from the episode where it stopped.
     """
     from deepga_cli.engine import run as run_mod  # here, not at the top: torch loads in seconds, --help in none
 
@@ -129,9 +137,10 @@ def train_cmd(preset, workers, slots, device, ray_address, quiet, cache_dir, out
     out = out or Path("runs") / f"{config.env.replace('/', '_')}-{config.algo}-seed{config.seed}"
     con = console(quiet)
     options = RunOptions(workers=workers, slots=slots, device=device, ray=ray_address)
-    run = run_mod.start(out, config, options, force=force, cache_dir=cache_dir, progress=build_progress(con))
-    _drive(run, con, quiet)
     n = TEST_EPISODES.get(preset, 0) if test_episodes is None else test_episodes
+    run = run_mod.start(out, config, options, force=force, cache_dir=cache_dir, progress=build_progress(con),
+                        test_episodes=n)
+    _drive(run, con, quiet, checkpoint_every)
     if n and run.strategy.best is not None:
         _test(run, n, console())
 
@@ -141,14 +150,31 @@ def train_cmd(preset, workers, slots, device, ray_address, quiet, cache_dir, out
 @click.option("--frames", type=Frames(), default=None, help="New budget in game frames.")
 @click.option("--generations", type=click.IntRange(1), default=None, help="New generation limit.")
 @_speed_options
-def resume_cmd(run_folder, frames, generations, workers, slots, device, ray_address, quiet, cache_dir):
-    """Continue RUN_FOLDER from its last checkpoint (optionally with a new budget)."""
+@click.option("--test-episodes", type=click.IntRange(0), default=None,
+              help="Test episodes to score best.dga with at the end [default: as the run was started].")
+def resume_cmd(run_folder, frames, generations, workers, slots, device, ray_address, quiet, cache_dir,
+               checkpoint_every, test_episodes):
+    """Continue RUN_FOLDER from its last checkpoint, episode by episode (optionally with a new budget)."""
     from deepga_cli.engine import run as run_mod
 
     con = console(quiet)
     options = RunOptions(workers=workers, slots=slots, device=device, ray=ray_address)
     run = run_mod.resume(run_folder, frames, generations, options, cache_dir=cache_dir, progress=build_progress(con))
-    _drive(run, con, quiet)
+    n = run.test_episodes if test_episodes is None else test_episodes
+    tested = (run.folder / "test.json").exists()
+    if not run_mod.budget_left(run):
+        if n and not tested and run.strategy.best is not None:
+            _test(run, n, console())
+            return
+        console().print(f"nothing to do: {run.folder} finished after {run.strategy.generation:,} generations and"
+                        f" {run.frames_total:,} game frames; raise its budget with --frames or --generations")
+        return
+    done = len(run.partial.results) if run.partial is not None else 0
+    con.print(f"resuming generation {run.strategy.generation + 1:,}: {done:,} of"
+              f" {run.strategy.episodes_in_generation():,} episodes done")
+    _drive(run, con, quiet, checkpoint_every)
+    if n and run.strategy.best is not None:
+        _test(run, n, console())
 
 
 def _test(run, episodes: int, con) -> None:
@@ -171,13 +197,19 @@ def _test(run, episodes: int, con) -> None:
               f" (full protocol: deepga eval {run.folder / 'best.dga'} --episodes 200)")
 
 
-def _drive(run, con, quiet: bool) -> None:
+def _drive(run, con, quiet: bool, checkpoint_every: float) -> None:
+    """Train with progress until the budget is spent or a signal stops the run (then exit 130 / 143)."""
     from deepga_cli.engine import run as run_mod
 
     display = TrainDisplay(con, run, quiet)
-    with display:
-        for record in run_mod.train(run):
+    with StopOnSignal() as stop, display:
+        for record in run_mod.train(run, progress=display.episode, stop=stop.event, checkpoint_every=checkpoint_every):
             display.update(record)
+    if run.stopped is not None:
+        p = run.stopped
+        click.echo(f"stopped in generation {p.generation:,} after {p.episodes_done:,} of {p.episodes_total:,} episodes;"
+                   f" continue with: deepga resume {run.folder}", err=True)
+        sys.exit(stop.exit_code)
     display.summary()
 
 

@@ -6,29 +6,23 @@ unlike training ones, are not counted against the budget).  Episode seeds
 derive from `seed` and the episode's index, so a score is reproducible;
 workers, slots and chunks only change speed.
 
-Two sources play the same episodes: a genome (.dga), through the training
-evaluators, where only seeds cross process boundaries; and fixed weights
-(`Net`: a genome decoded here, or an HDF5 file `deepga decode` wrote), through
-the workers' own `EpisodeRunner` given the weights instead of a genome.  For the same
-genome and seed both give the same scores (tests/test_eval.py).
+Two sources play the same episodes through the same evaluators as
+training: a genome (.dga), where only seeds cross process boundaries; and
+fixed weights (`Net`: a genome decoded here, or an HDF5 file `deepga decode`
+wrote), sent once to each worker at start-up.  For the same genome and seed
+both give the same scores (tests/test_eval.py).
 """
 
 from __future__ import annotations
 
 import json
-import multiprocessing as mp
-from concurrent.futures import ProcessPoolExecutor, as_completed
-from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable
 
 import numpy as np
-import torch
-
-from deepga_cli.engine.evaluator import EvaluatorError, WorkerSetup, default_workers, make_evaluator
+from deepga_cli.engine.evaluator import WorkerSetup, default_workers, make_evaluator
 from deepga_cli.engine.seeding import episode_seeds
-from deepga_cli.engine.strategies import Task
 from deepga_cli.engine.worker import Episode, EpisodeRunner, check_device, one_torch_thread
 from deepga_cli.envs import EnvSpec, env_info, resolve_env
 from deepga_cli.errors import ConfigError, DeepgaError
@@ -183,8 +177,7 @@ def env_for(env: dict, arch: Architecture, where: str = "") -> EnvSpec:
 
 
 def evaluate(gf: GenomeFile, table: NoiseTable, episodes: int, seed: int = 0, max_frames: int = TEST_MAX_FRAMES,
-             workers: int = 0, slots: int = 16, device: str = "cpu", progress: Progress | None = None,
-             chunk: int | None = None) -> Scores:
+             workers: int = 0, slots: int = 16, device: str = "cpu", progress: Progress | None = None) -> Scores:
     """Play `episodes` test episodes of `gf` in the environment it records.
 
     Args:
@@ -192,11 +185,7 @@ def evaluate(gf: GenomeFile, table: NoiseTable, episodes: int, seed: int = 0, ma
         episodes: number of test episodes; episode i's seed is ``eval_seeds(seed, .)[i]``.
         workers: processes (0: one per CPU); slots: episodes per worker at once.
         progress: called with ``(episodes done, episodes)`` before the first
-            chunk and after each.
-        chunk: episodes per evaluator call (default: one per slot of every
-            worker, at least 8). Progress moves once per chunk; the slots of
-            a chunk idle while its longest episode finishes. Scores do not
-            depend on it.
+            episode and after each one ends.
 
     Returns:
         The scores and frames of every episode, in episode order.
@@ -205,45 +194,8 @@ def evaluate(gf: GenomeFile, table: NoiseTable, episodes: int, seed: int = 0, ma
     check_device(device)
     spec = env_for(gf.env, gf.arch)
     obs_norm = None if gf.obs_mean is None else (gf.obs_mean, gf.obs_std)
-    n_workers = min(workers or default_workers(), episodes)
     setup = WorkerSetup(spec, gf.arch, str(table.path), table.identity, min(slots, episodes), max_frames, device, obs_norm)
-    seeds = eval_seeds(seed, episodes)
-    chunk = chunk or max(n_workers * slots, 8)
-    returns: list[float] = []
-    frames: list[int] = []
-    evaluator = make_evaluator(setup, n_workers, table)
-    try:
-        if progress is not None:
-            progress(0, episodes)
-        for lo in range(0, episodes, chunk):
-            (outcome,) = evaluator.evaluate([Task(gf.genome, tuple(seeds[lo : lo + chunk]))], [gf.genome])
-            returns += outcome.returns
-            frames += outcome.frames
-            if progress is not None:
-                progress(len(returns), episodes)
-    finally:
-        evaluator.close()
-    return Scores(tuple(returns), tuple(frames), seed, max_frames)
-
-
-
-
-_POOL: tuple | None = None  # a pool worker's (runner, weights), built once by `_pool_start`
-
-
-def _pool_start(net: Net, spec: EnvSpec, n_slots: int, max_frames: int, device: str) -> None:
-    global _POOL
-    torch.set_num_threads(1)
-    _POOL = (net_runner(net, spec, n_slots, max_frames, device), _theta(net))
-
-
-def _pool_play(episodes: list[tuple[int, int]]) -> list[tuple]:
-    runner, theta = _POOL
-    return list(runner.run([Episode(i, theta, s) for i, s in episodes]))
-
-
-def _theta(net: Net) -> np.ndarray:
-    return np.ascontiguousarray(net.theta, dtype=np.float32)
+    return _play(setup, gf.genome, [gf.genome], table, episodes, seed, workers, progress)
 
 
 def net_runner(net: Net, spec: EnvSpec, n_slots: int, max_frames: int, device: str = "cpu") -> EpisodeRunner:
@@ -255,45 +207,32 @@ def evaluate_net(net: Net, episodes: int, seed: int = 0, max_frames: int = TEST_
                  slots: int = 16, device: str = "cpu", progress: Progress | None = None) -> Scores:
     """Play `episodes` test episodes of fixed weights `net`, seeded as `evaluate` seeds them.
 
-    One worker plays in this process and reports every episode; more play
-    jobs of up to `slots` episodes in a process pool (each worker gets the
-    weights once) and report per job.
+    The same evaluators as a genome's: every worker gets the weights once, at start-up.
     """
     check_device(device)
     spec = env_for(net.env, net.arch)
-    seeds = eval_seeds(seed, episodes)
+    theta = np.ascontiguousarray(net.theta, dtype=np.float32)
+    setup = WorkerSetup(spec, net.arch, None, None, min(slots, episodes), max_frames, device, net.obs_norm,
+                        weights=theta)
+    return _play(setup, theta, [], None, episodes, seed, workers, progress)
+
+
+def _play(setup: WorkerSetup, player, parents, table, episodes: int, seed: int, workers: int,
+          progress: Progress | None) -> Scores:
+    """Stream the test episodes of `player` (a genome or fixed weights) through an evaluator, in episode order."""
     n_workers = min(workers or default_workers(), episodes)
-    n_slots = min(slots, episodes)
+    items = [Episode(i, player, s) for i, s in enumerate(eval_seeds(seed, episodes))]
     results: dict[int, tuple[float, int]] = {}
-
-    def got(items) -> None:
-        for i, r, f, _ in items:
-            results[i] = (r, f)
-        if progress is not None:
-            progress(len(results), episodes)
-
     if progress is not None:
         progress(0, episodes)
-    jobs = list(enumerate(seeds))
-    if n_workers == 1:
-        runner, theta = net_runner(net, spec, n_slots, max_frames, device), _theta(net)
+    with one_torch_thread():
+        evaluator = make_evaluator(setup, n_workers, table)
         try:
-            with one_torch_thread():
-                for item in runner.run([Episode(i, theta, s) for i, s in jobs]):
-                    got([item])
+            for key, ret, frames, _ in evaluator.play(items, parents):
+                results[key] = (ret, frames)
+                if progress is not None:
+                    progress(len(results), episodes)
         finally:
-            runner.close()
-    else:
-        job = min(n_slots, -(-episodes // n_workers))  # a job fills a worker's slots, but every worker gets one
-        pool = ProcessPoolExecutor(n_workers, mp_context=mp.get_context("spawn"), initializer=_pool_start,
-                                   initargs=(net, spec, job, max_frames, device))
-        try:
-            futures = [pool.submit(_pool_play, jobs[lo : lo + job]) for lo in range(0, episodes, job)]
-            for fut in as_completed(futures):
-                got(fut.result())
-        except BrokenProcessPool:
-            raise EvaluatorError("an evaluation worker died (out of memory?); try fewer --workers or --slots") from None
-        finally:
-            pool.shutdown(wait=True, cancel_futures=True)
+            evaluator.close()
     ordered = [results[i] for i in range(episodes)]
-    return Scores(tuple(r for r, _ in ordered), tuple(f for _, f in ordered), seed, max_frames)
+    return Scores(tuple(r for r, _ in ordered), tuple(f for _, f in ordered), seed, setup.max_frames)

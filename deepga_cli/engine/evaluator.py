@@ -1,63 +1,67 @@
-"""Evaluators: play a strategy's tasks inline or in worker processes; same interface, same results.
+"""Evaluators: play episodes inline, in worker processes or on Ray; one interface, the same results.
 
-Only seeds cross process boundaries (DESIGN.md invariant 3): each generation
-the parents are broadcast as seed lists, then every episode travels as a
-reference to its parent plus one (offset, sigma) pair and a reset seed; each
-worker rebuilds weights from the shared memory-mapped noise table.  Workers
-pull small chunks of episodes from one queue, so a slow worker never holds
-up the others, and which worker plays an episode never changes its outcome.
+Every evaluator has ``play(episodes, parents, stop) -> iterator of results``:
+it takes work items (`worker.Episode`: a genome, or fixed weights, with a
+reset seed) and yields each finished episode's result ``(key, return, frames,
+behaviour)`` as soon as it is done, in the order episodes end; ``evaluate(tasks,
+parents)`` collects a strategy phase's outcomes from it. Behind every
+evaluator is one `EpisodeRunner`, inline or one per worker; which worker plays
+an episode never changes its outcome. `stop` (a `threading.Event`) ends the
+iteration early: the episodes not yet reported are abandoned, and the
+evaluator plays nothing more until `close`.
+
+Only seeds cross process boundaries (`wire`): workers rebuild weights from
+the shared memory-mapped noise table. Workers pull small chunks of episodes
+from one queue, so a slow worker never holds up the others. A worker never
+outlives its driver: it ignores Ctrl-C (the driver decides when to stop), and
+it dies with the driver whatever signal ends it (`watch_parent`).
 """
 
 from __future__ import annotations
 
+import ctypes
 import multiprocessing as mp
 import os
 import queue
+import signal
+import sys
+import threading
+import time
 import traceback
 
+import numpy as np
 import torch
 
 from deepga_cli.engine.strategies import Outcome, Task
+from deepga_cli.engine.wire import decode_wire, encode_items
 from deepga_cli.engine.worker import Episode, EpisodeRunner, play_rows
 from deepga_cli.errors import DeepgaError
 from deepga_cli.genome.arch import Architecture
 from deepga_cli.genome.genome import Genome
 from deepga_cli.genome.noise import NoiseIdentity, NoiseTable
 
+PR_SET_PDEATHSIG = 1  # linux/prctl.h: the signal a process gets when its parent dies
+POLL_S = 0.2  # how often a waiting driver looks at its stop flag and its workers
+
 
 class EvaluatorError(DeepgaError):
     """A worker failed; the message carries its traceback's last line."""
 
 
-def encode(genome: Genome, parent_index: dict) -> tuple:
-    """The wire form of a genome: a parent reference plus one mutation where possible."""
-    i = parent_index.get(genome)
-    if i is not None:
-        return ("=", i)
-    p = genome.parent
-    if p is not None:
-        i = parent_index.get(p)
-        if i is not None:
-            return ("+", i, genome.offsets[-1], genome.sigmas[-1])
-    return ("g", genome.init, genome.offsets, genome.sigmas)
+class Interrupted(Exception):
+    """Raised inside an episode runner to abandon its episodes (a stop was requested)."""
 
 
-def decode_wire(msg: tuple, parents: list[Genome]) -> Genome:
-    """Inverse of `encode` given the same parents."""
-    if msg[0] == "=":
-        return parents[msg[1]]
-    if msg[0] == "+":
-        return parents[msg[1]].child(msg[2], msg[3])
-    return Genome(msg[1], tuple(msg[2]), tuple(msg[3]))
-
-
-def _episodes(tasks: list[Task]):
+def episodes_of(tasks: list[Task], phase: int | None = None) -> list[Episode]:
+    """One work item per episode of `tasks`, keyed ``(task, episode)`` (or ``(phase, task, episode)``)."""
+    out = []
     for t, task in enumerate(tasks):
         for e, seed in enumerate(task.seeds):
-            yield (t, e), task.genome, seed
+            out.append(Episode((t, e) if phase is None else (phase, t, e), task.genome, seed))
+    return out
 
 
-def _assemble(tasks: list[Task], results: dict) -> list[Outcome]:
+def assemble(tasks: list[Task], results: dict) -> list[Outcome]:
     """Outcomes in task order from ``{(task, episode): (return, frames, behavior)}``."""
     out = []
     for t, task in enumerate(tasks):
@@ -68,40 +72,100 @@ def _assemble(tasks: list[Task], results: dict) -> list[Outcome]:
 
 
 class WorkerSetup:
-    """Everything a worker needs to build its runner (picklable: names and seeds, no weights)."""
+    """Everything a worker needs to build its runner (picklable: names and seeds, or the one fixed net)."""
 
-    def __init__(self, env_spec, arch: Architecture, noise_path: str, noise: NoiseIdentity, n_slots: int,
-                 max_frames: int, device: str = "cpu", obs_norm=None, group: int = 8):
+    def __init__(self, env_spec, arch: Architecture, noise_path: str | None, noise: NoiseIdentity | None,
+                 n_slots: int, max_frames: int, device: str = "cpu", obs_norm=None, group: int = 8,
+                 weights: np.ndarray | None = None):
         self.env_spec, self.arch_json, self.noise_path = env_spec, arch.to_json(), noise_path
-        self.noise_json, self.n_slots, self.max_frames = noise.to_json(), n_slots, max_frames
+        self.noise_json = None if noise is None else noise.to_json()
+        self.n_slots, self.max_frames = n_slots, max_frames
         self.device, self.obs_norm, self.group = device, obs_norm, group
+        self.weights = None if weights is None else np.ascontiguousarray(weights, dtype=np.float32)  # `("w",)` items
 
     def runner(self, table: NoiseTable | None = None) -> EpisodeRunner:
-        if table is None:
+        if table is None and self.noise_path is not None:
             table = NoiseTable.open_file(self.noise_path)
             table.require(NoiseIdentity.from_json(self.noise_json), "run")
         return EpisodeRunner(self.env_spec, Architecture.from_json(self.arch_json), table, self.n_slots,
                              self.max_frames, self.device, self.obs_norm, self.group)
 
 
-class InlineEvaluator:
+class Evaluator:
+    """The interface: `play` streams results, `evaluate` collects a phase's outcomes, `close` frees the workers."""
+
+    def play(self, episodes: list[Episode], parents: list[Genome], stop: threading.Event | None = None):
+        raise NotImplementedError
+
+    def evaluate(self, tasks: list[Task], parents: list[Genome]) -> list[Outcome]:
+        """Play every episode of `tasks` and return their outcomes in task order."""
+        results = {r[0]: r[1:] for r in self.play(episodes_of(tasks), parents)}
+        return assemble(tasks, results)
+
+    def close(self) -> None:
+        pass
+
+
+class InlineEvaluator(Evaluator):
     """Plays everything in this process (one worker, no start-up cost)."""
 
     def __init__(self, setup: WorkerSetup, table: NoiseTable | None = None):
         torch.set_num_threads(1)  # one thread per worker: results never depend on thread count
+        self.setup, self.table = setup, table
         self.runner = setup.runner(table)
 
-    def evaluate(self, tasks: list[Task], parents: list[Genome]) -> list[Outcome]:
-        self.runner.set_parents(parents)
-        eps = [Episode(k, g, s) for k, g, s in _episodes(tasks)]
-        results = {item[0]: item[1:] for item in self.runner.run(eps)}
-        return _assemble(tasks, results)
+    def play(self, episodes, parents, stop=None):
+        if self.runner is None:  # the last play was abandoned midway: its slots hold stale episodes
+            self.runner = self.setup.runner(self.table)
+        if self.runner.cache is not None:
+            self.runner.set_parents(parents)
+
+        def check(_slots):
+            if stop.is_set():
+                raise Interrupted
+
+        finished = False
+        try:
+            yield from self.runner.run(list(episodes), on_step=None if stop is None else check)
+            finished = True
+        except Interrupted:
+            pass
+        finally:
+            if not finished:
+                self.runner.close()
+                self.runner = None
 
     def close(self) -> None:
-        self.runner.close()
+        if self.runner is not None:
+            self.runner.close()
+            self.runner = None
 
 
-def _worker_main(wid: int, setup: WorkerSetup, ctrl, tasks_q, results_q) -> None:
+def watch_parent(ppid: int) -> None:
+    """End this process when its parent `ppid` ends, whatever signal ended it (SIGKILL included).
+
+    Linux: the kernel sends SIGKILL on the parent's death (prctl PR_SET_PDEATHSIG).
+    Elsewhere, and for a parent already gone before that, a thread polls the parent id.
+    """
+    if sys.platform.startswith("linux"):
+        try:
+            libc = ctypes.CDLL(None, use_errno=True)
+            libc.prctl(PR_SET_PDEATHSIG, signal.SIGKILL, 0, 0, 0)
+        except (OSError, AttributeError):
+            pass
+
+    def poll():
+        while os.getppid() == ppid:
+            time.sleep(1.0)
+        os._exit(1)
+
+    threading.Thread(target=poll, daemon=True, name="watch-parent").start()
+
+
+def _worker_main(wid: int, ppid: int, setup: WorkerSetup, ctrl, tasks_q, results_q) -> None:
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C reaches the whole process group; the driver stops us
+    signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT})
+    watch_parent(ppid)
     torch.set_num_threads(1)
     try:
         runner = setup.runner()
@@ -112,28 +176,28 @@ def _worker_main(wid: int, setup: WorkerSetup, ctrl, tasks_q, results_q) -> None
                 break
             wire_parents, first = msg
             parents = [decode_wire(m, []) for m in wire_parents]
-            runner.set_parents(parents)
+            if runner.cache is not None:
+                runner.set_parents(parents)
+
+            def episode(item):
+                k, g, s = item
+                return Episode(k, decode_wire(g, parents, setup.weights), s)
 
             def more():
                 chunk = tasks_q.get()
                 if chunk is None:
                     return []
-                return [Episode(k, decode_wire(g, parents), s) for k, g, s in chunk]
+                return [episode(item) for item in chunk]
 
-            buf = []
-            for item in runner.run([Episode(k, decode_wire(g, parents), s) for k, g, s in first], more):
-                buf.append(item)
-                if len(buf) >= 16:
-                    results_q.put(("r", wid, buf))
-                    buf = []
-            results_q.put(("r", wid, buf))
+            for item in runner.run([episode(item) for item in first], more):
+                results_q.put(("r", wid, [item]))  # at once: the driver reports and checkpoints per episode
             results_q.put(("done", wid))
         runner.close()
     except BaseException as e:  # report, don't hang the driver
         results_q.put(("error", wid, f"{type(e).__name__}: {e}", traceback.format_exc()))
 
 
-class ProcessEvaluator:
+class ProcessEvaluator(Evaluator):
     """Worker processes sharing the memory-mapped noise table; only seeds travel."""
 
     def __init__(self, setup: WorkerSetup, n_workers: int):
@@ -141,28 +205,43 @@ class ProcessEvaluator:
         self.n, self.group = n_workers, setup.group
         self.rows = play_rows(Architecture.from_json(setup.arch_json), setup.device, setup.n_slots)
         self.played = [0] * n_workers  # episodes each worker has played (load balance)
+        self.broken = False  # an abandoned play left work queued: no further play
         self.tasks_q = ctx.Queue()
         self.results_q = ctx.Queue()
         self.ctrls = [ctx.Queue() for _ in range(n_workers)]
         self.procs = [
-            ctx.Process(target=_worker_main, args=(i, setup, self.ctrls[i], self.tasks_q, self.results_q), daemon=True)
+            ctx.Process(target=_worker_main, args=(i, os.getpid(), setup, self.ctrls[i], self.tasks_q, self.results_q),
+                        daemon=True)
             for i in range(n_workers)
         ]
-        for p in self.procs:
-            p.start()
-        ready = 0
-        while ready < n_workers:
-            msg = self._get()
-            if msg[0] == "ready":
-                ready += 1
+        # Workers start with Ctrl-C blocked (the mask survives exec), so one pressed while they import torch
+        # cannot kill them before they ignore it.
+        old = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
+        try:
+            for p in self.procs:
+                p.start()
+        finally:
+            signal.pthread_sigmask(signal.SIG_SETMASK, old)
+        try:
+            ready = 0
+            while ready < n_workers:
+                msg = self._get()
+                if msg[0] == "ready":
+                    ready += 1
+        except BaseException:
+            self.close()
+            raise
 
-    def _get(self):
+    def _get(self, stop: threading.Event | None = None):
+        """The next message from the workers; None once `stop` is set."""
         while True:
+            if stop is not None and stop.is_set():
+                return None
             try:
-                msg = self.results_q.get(timeout=1.0)
+                msg = self.results_q.get(timeout=POLL_S)
             except queue.Empty:
                 dead = [p for p in self.procs if not p.is_alive()]
-                if dead:
+                if dead and not (stop is not None and stop.is_set()):
                     raise EvaluatorError(
                         f"evaluation worker (pid {dead[0].pid}) died with exit code {dead[0].exitcode};"
                         " resume the run with `deepga resume`"
@@ -172,14 +251,15 @@ class ProcessEvaluator:
                 raise EvaluatorError(f"evaluation worker {msg[1]} failed: {msg[2]}\n{msg[3]}")
             return msg
 
-    def evaluate(self, tasks: list[Task], parents: list[Genome]) -> list[Outcome]:
-        index = {g: i for i, g in enumerate(parents)}
-        wire_parents = [encode(g, {}) for g in parents]
-        items = [(k, encode(g, index), s) for k, g, s in _episodes(tasks)]
+    def play(self, episodes, parents, stop=None):
+        if self.broken:
+            raise EvaluatorError("this evaluator's last play was abandoned midway; start a new one")
+        episodes = list(episodes)
+        wire_parents, items = encode_items(episodes, parents)
         # Each worker starts with an equal contiguous share of what it can play at once (a greedy pull would
         # let the first worker take a small phase, e.g. elite re-evaluation, while the others idle); the rest
-        # is pulled one row's worth (a task's episodes, up to `group`) at a time by whichever worker has room.
-        unit = max(1, min(self.group, max((len(t.seeds) for t in tasks), default=1)))
+        # is pulled one row's worth (a genome's episodes, up to `group`) at a time by whichever worker has room.
+        unit = max(1, min(self.group, _longest_run(episodes)))
         first = min(len(items), self.n * self.rows * unit)
         share = -(-first // self.n)
         for w, c in enumerate(self.ctrls):
@@ -189,27 +269,55 @@ class ProcessEvaluator:
             self.tasks_q.put(items[i : i + unit])
         for _ in range(self.n):
             self.tasks_q.put(None)
-        results, done = {}, 0
-        while done < self.n:
-            msg = self._get()
-            if msg[0] == "r":
-                self.played[msg[1]] += len(msg[2])
-                for item in msg[2]:
-                    results[item[0]] = item[1:]
-            elif msg[0] == "done":
-                done += 1
-        return _assemble(tasks, results)
+        done, finished = 0, False
+        try:
+            while done < self.n:
+                msg = self._get(stop)
+                if msg is None:
+                    return
+                if msg[0] == "r":
+                    self.played[msg[1]] += len(msg[2])
+                    yield from msg[2]
+                elif msg[0] == "done":
+                    done += 1
+            finished = True
+        finally:
+            if not finished:
+                self.broken = True
+                self._kill()
 
-    def close(self) -> None:
-        for c in self.ctrls:
-            try:
-                c.put(None)
-            except (OSError, ValueError):
-                pass
+    def _kill(self) -> None:
         for p in self.procs:
-            p.join(timeout=5)
             if p.is_alive():
                 p.kill()
+        for p in self.procs:
+            p.join(timeout=5)
+
+    def close(self) -> None:
+        if not self.broken:
+            for c in self.ctrls:
+                try:
+                    c.put(None)
+                except (OSError, ValueError):
+                    pass
+            for p in self.procs:
+                p.join(timeout=5)
+        self._kill()
+        for q in [self.tasks_q, self.results_q, *self.ctrls]:
+            q.cancel_join_thread()  # a queue the dead workers never drained must not hold up the driver's exit
+            q.close()
+
+
+def _longest_run(episodes: list[Episode]) -> int:
+    """The most consecutive episodes of one genome (a task's episodes), at least 1."""
+    best = run = 0
+    prev = object()
+    for e in episodes:
+        same = e.genome is prev or (isinstance(e.genome, Genome) and isinstance(prev, Genome) and e.genome == prev)
+        run = run + 1 if same else 1
+        best = max(best, run)
+        prev = e.genome
+    return max(best, 1)
 
 
 def default_workers() -> int:

@@ -1,15 +1,17 @@
 """Evaluation on a Ray cluster: one actor per CPU, only seeds out and returns back (paper Sec. 3.1: 720 cores).
 
-`RayEvaluator` has the interface of the local evaluators (`evaluate(tasks,
-parents) -> list[Outcome]`, `close()`) and gives the same outcomes, since an
-episode's result depends only on (genome, reset seed).  Each actor holds an
+`RayEvaluator` has the interface of the local evaluators (`play(episodes,
+parents, stop)` streaming results, `evaluate(tasks, parents)`, `close()`) and
+gives the same outcomes, since an episode's result depends only on (genome,
+reset seed); results stream back a chunk at a time.  Each actor holds an
 `EpisodeRunner` (env slots, parent cache) over the node's noise table, which
 every node builds once from its spec into its own cache folder and maps
 read-only (actors on a node share it in the page cache; the SHA-256 the build
 computes must match the run's).  Per generation the parents' seed lists go
 once to each actor, then chunks of ``(key, encode(genome), reset seed)``
-items; results come back as ``(key, return, frames, behaviour)``.  The driver
-keeps selection and checkpoints.
+items; results come back as ``(key, return, frames, behaviour)`` (`wire`).  The driver
+keeps selection and checkpoints. Actors are owned by the driver: Ray ends them
+when the driver's process ends, however it ends.
 
 Faults cost time, not results: a chunk whose actor dies (process killed, node
 lost) is queued again and played by another actor; a replacement actor is
@@ -41,8 +43,8 @@ from pathlib import Path
 
 import torch
 
-from deepga_cli.engine.evaluator import EvaluatorError, WorkerSetup, _assemble, _episodes, decode_wire, encode
-from deepga_cli.engine.strategies import Outcome, Task
+from deepga_cli.engine.evaluator import POLL_S, Evaluator, EvaluatorError, WorkerSetup
+from deepga_cli.engine.wire import decode_wire, encode_items
 from deepga_cli.engine.worker import Episode
 from deepga_cli.errors import ClusterError, DependencyMissingError
 from deepga_cli.genome.genome import Genome
@@ -132,7 +134,9 @@ class Player:
 
     def __init__(self, setup: WorkerSetup, cache_dir, data):
         torch.set_num_threads(1)  # one thread per actor, as in the local workers
-        self.runner = setup.runner(node_table(NoiseIdentity.from_json(setup.noise_json), cache_dir, data))
+        table = None if setup.noise_json is None else node_table(NoiseIdentity.from_json(setup.noise_json), cache_dir, data)
+        self.runner = setup.runner(table)
+        self.weights = setup.weights  # fixed weights (`deepga eval net.h5`), or None
         self.generation, self.parents = -1, []
 
     def ready(self) -> str:
@@ -143,12 +147,13 @@ class Player:
     def set_parents(self, generation: int, wire: list) -> None:
         self.generation = generation
         self.parents = [decode_wire(m, []) for m in wire]
-        self.runner.set_parents(self.parents)
+        if self.runner.cache is not None:
+            self.runner.set_parents(self.parents)
 
     def play(self, generation: int, chunk: list) -> list:
         if generation != self.generation:  # cannot happen with in-order actor tasks; guard all the same
             raise RuntimeError(f"chunk of generation {generation} reached an actor at generation {self.generation}")
-        return list(self.runner.run([Episode(k, decode_wire(g, self.parents), s) for k, g, s in chunk]))
+        return list(self.runner.run([Episode(k, decode_wire(g, self.parents, self.weights), s) for k, g, s in chunk]))
 
 
 class _Actor:
@@ -162,7 +167,7 @@ class _Actor:
         self.in_flight = 0  # chunks sent and not yet answered
 
 
-class RayEvaluator:
+class RayEvaluator(Evaluator):
     """Plays a strategy's tasks on Ray actors, one per cluster CPU (or GPU); only seeds travel.
 
     Args:
@@ -197,7 +202,7 @@ class RayEvaluator:
         remote = self.ray.remote(num_cpus=1, num_gpus=1 if self.gpu else 0, max_restarts=0, max_task_retries=0)
         self._cls = remote(Player)
         self._data_ref = None
-        if table_mode == "object-store":
+        if table_mode == "object-store" and setup.noise_path is not None:
             table = table if table is not None else NoiseTable.open_file(Path(setup.noise_path))
             self._data_ref = self.ray.put(table.data)
         self.actors: list[_Actor] = []
@@ -290,20 +295,18 @@ class RayEvaluator:
         per = math.ceil(n_items / (CHUNKS_PER_ACTOR * max(1, self._target())))
         return max(1, min(per, 2 * self.setup.n_slots))
 
-    def evaluate(self, tasks: list[Task], parents: list[Genome]) -> list[Outcome]:
+    def play(self, episodes, parents: list[Genome], stop=None):
         ray = self.ray
         self._grow()
         self.generation += 1
-        parents_ref = ray.put([encode(g, {}) for g in parents])
-        index = {g: i for i, g in enumerate(parents)}
-        items = [(k, encode(g, index), s) for k, g, s in _episodes(tasks)]
+        wire_parents, items = encode_items(list(episodes), parents)
+        parents_ref = ray.put(wire_parents)
         size = self._chunk_size(len(items))
         chunks = [items[i : i + size] for i in range(0, len(items), size)]
         todo = deque(range(len(chunks)))  # chunk indices not yet sent (or to be sent again)
         # One entry per place an actor has for a chunk, round robin: every actor's first place before any second.
         free = deque(a for k in range(IN_FLIGHT) for a in self._ready() if a.in_flight <= k)
         running: dict = {}  # result ref -> (actor, chunk index)
-        results: dict = {}
         done: set[int] = set()
         deaths = 0
         while len(done) < len(chunks):
@@ -323,7 +326,12 @@ class RayEvaluator:
                     self._wait_for_cpus()
                 continue
             t0 = time.perf_counter()
-            ready, rest = ray.wait([*running, *self._starting], num_returns=1, timeout=self.stall_s)
+            ready = []
+            while not ready and time.perf_counter() - t0 < self.stall_s:  # in short waits, to see a stop at once
+                if stop is not None and stop.is_set():
+                    self._abandon(running)
+                    return
+                ready, rest = ray.wait([*running, *self._starting], num_returns=1, timeout=POLL_S)
             if ready and rest:
                 ready += ray.wait(rest, num_returns=len(rest), timeout=0)[0]
             self.stats["wait_s"] += time.perf_counter() - t0
@@ -354,10 +362,14 @@ class RayEvaluator:
                 if c not in done:
                     done.add(c)
                     self.stats["nodes"][a.node] += 1
-                    for item in out:
-                        results[item[0]] = item[1:]
+                    yield from out
         self.stats["chunks"] += len(chunks)
-        return _assemble(tasks, results)
+
+    def _abandon(self, running: dict) -> None:
+        """A stop mid-play: forget what the actors still play (their answers are never read; `close` ends them)."""
+        for a, _ in running.values():
+            a.in_flight -= 1
+        running.clear()
 
     def _lost(self, a: _Actor, c: int, running: dict, todo: deque, done: set) -> None:
         """Actor `a` died with chunk `c` (and maybe others) unanswered: queue them again, start a replacement."""

@@ -1,12 +1,16 @@
-"""The run loop: frame budget, run folder, atomic checkpoints, exact resume.
+"""The run loop: frame budget, run folder, atomic checkpoints, exact resume from inside a generation.
 
 A run folder holds ``config.json`` (the resolved config), ``log.jsonl`` (one
 record per generation), ``elite.dga`` (the current elite), ``best.dga`` (the
 best elite so far by its re-evaluation mean) and ``checkpoint.dga`` (a
-population file: parents, elite, best and the loop's state).  Every file is
-replaced atomically each generation, in the order elite, best, checkpoint,
-log; resume trusts the checkpoint and mends the log to match it, so a run
-killed at any instant resumes to the same result as one never killed.
+population file: parents, elite, best and the loop's state at the start of
+the generation being played, plus the results of its episodes finished so
+far).  Every file is replaced atomically each generation, in the order
+elite, best, checkpoint, log; between generations the checkpoint alone is
+rewritten every `checkpoint_every` seconds and when the run is stopped.
+Resume trusts the checkpoint, mends the log to match it and plays only the
+missing episodes (`generation`), so a run killed at any instant resumes to
+the same result as one never killed.
 
 Budget: a generation starts only while fewer than `frames` game frames have
 been spent; the generation that crosses the budget is finished (elite
@@ -28,6 +32,7 @@ import numpy as np
 from deepga_cli import __version__
 from deepga_cli.engine.config import RunOptions, TrainConfig
 from deepga_cli.engine.evaluator import WorkerSetup, make_evaluator
+from deepga_cli.engine.generation import Partial, play_generation
 from deepga_cli.engine.strategies import STRATEGIES, Strategy
 from deepga_cli.engine.worker import check_device
 from deepga_cli.envs import env_info, resolve_env
@@ -40,6 +45,16 @@ from deepga_cli.policies.registry import build_architecture
 RUN_FILES = ("config.json", "log.jsonl", "elite.dga", "best.dga", "checkpoint.dga")
 BEHAVIORS_DIR = "behaviors"  # behaviors/g000001.npz ...: where each generation's episodes ended (envs with a BC)
 TIMING_KEYS = ("wall_s", "fps", "eta_s")  # the only log fields that differ between identical runs
+CHECKPOINT_EVERY_S = 60.0  # default seconds between checkpoints inside a generation (--checkpoint-every)
+
+
+@dataclass(frozen=True)
+class StopPoint:
+    """Where a stopped run stopped: `episodes_done` of `episodes_total` episodes of `generation` are saved."""
+
+    generation: int
+    episodes_done: int
+    episodes_total: int
 
 
 @dataclass
@@ -56,6 +71,11 @@ class Run:
     frames_total: int = 0
     wall_s: float = 0.0
     obs_norm: tuple | None = None  # (mean, std) float32 input normalisation, stored in every genome
+    partial: Partial | None = None  # the episodes finished so far in the generation being played
+    boundary: tuple | None = None  # (genomes, state, arrays) of the strategy at the start of that generation
+    last_record: dict | None = None  # the log record of the last finished generation
+    stopped: StopPoint | None = None  # set when `train` returned because it was asked to stop
+    test_episodes: int = 0  # test episodes to score best.dga with once the run ends (recorded in config.json)
 
     @property
     def run_id(self) -> str:
@@ -106,7 +126,7 @@ def _normalisation(run: Run) -> tuple | None:
 
 
 def start(folder, config: TrainConfig, options: RunOptions = RunOptions(), force: bool = False,
-          cache_dir=None, progress=None) -> Run:
+          cache_dir=None, progress=None, test_episodes: int = 0) -> Run:
     """Create a run folder (refusing an existing run unless `force`) and return the run."""
     folder = Path(folder)
     existing = [f for f in RUN_FILES if (folder / f).exists()]
@@ -118,6 +138,7 @@ def start(folder, config: TrainConfig, options: RunOptions = RunOptions(), force
     if config.profile is None:  # recorded resolved, so the run id never depends on a family default
         config = config.replace(profile=resolve_env(config.env).profile)
     run = _setup(folder, config, options, cache_dir, progress)
+    run.test_episodes = test_episodes
     run.obs_norm = _normalisation(run)
     try:
         folder.mkdir(parents=True, exist_ok=True)
@@ -142,6 +163,7 @@ def _write_config(run: Run) -> None:
         "arch": run.arch.to_json(),
         "n_params": run.arch.n_params,
         "noise": run.table.identity.to_json(),
+        "test_episodes": run.test_episodes,
     }
     write_atomic(run.folder / "config.json", json.dumps(doc, indent=2, sort_keys=True).encode())
 
@@ -167,16 +189,21 @@ def resume(folder, frames: int | None = None, generations: int | None = None, op
         o = doc.get("options", {})
         options = RunOptions(workers=o.get("workers", 0), slots=o.get("slots", 16), device=o.get("device", "cpu"))
     run = _setup(folder, config, options, cache_dir, progress)
+    run.test_episodes = int(doc.get("test_episodes", 0))
     ckpt = folder / "checkpoint.dga"
     if ckpt.exists():
         pop = dga.read(ckpt)
         if not isinstance(pop, dga.PopulationFile) or pop.state.get("run_id") != run_id(config):
             raise RunFolderError(f"{ckpt} does not belong to the run in {folder}/config.json")
         run.table.require(pop.noise, "checkpoint")
-        run.strategy.restore(list(pop.genomes), pop.state["strategy"], dict(pop.arrays))
+        arrays = {k: v for k, v in pop.arrays.items() if not k.startswith("partial_")}
+        run.strategy.restore(list(pop.genomes), pop.state["strategy"], arrays)
+        run.boundary = (list(pop.genomes), pop.state["strategy"], arrays)
         run.obs_norm = None if pop.obs_mean is None else (pop.obs_mean, pop.obs_std)
         run.frames_total = int(pop.state["frames_total"])
         run.wall_s = float(pop.state["wall_s"])
+        run.last_record = pop.state.get("last_record")
+        run.partial = Partial.from_arrays(run.strategy.generation + 1, pop.arrays)
         _mend_log(folder, run.strategy.generation, pop.state.get("last_record"))
     else:
         run.obs_norm = _normalisation(run)
@@ -219,17 +246,42 @@ def _genome_file(run: Run, genome, score: float, generation: int, role: str) -> 
                           obs_mean=mean, obs_std=std, meta=meta)
 
 
+def _snapshot(run: Run) -> tuple:
+    """The strategy's state at a generation boundary: what every checkpoint until the next boundary holds."""
+    genomes, state = run.strategy.state()
+    return list(genomes), state, dict(run.strategy.arrays())
+
+
+def _population_file(run: Run, record: dict | None, wall_s: float) -> dga.PopulationFile:
+    """The checkpoint: the strategy at the start of the generation being played, and its finished episodes."""
+    genomes, state, arrays = run.boundary
+    extra = {}
+    doc = {"run_id": run.run_id, "strategy": state, "frames_total": run.frames_total, "wall_s": wall_s,
+           "last_record": record}
+    if run.partial is not None and run.partial.results:
+        extra = run.partial.to_arrays()
+        doc["partial"] = {"generation": run.partial.generation, "episodes": len(run.partial.results)}
+    mean, std = run.obs_norm or (None, None)
+    return dga.PopulationFile(
+        tuple(genomes), run.table.identity, run.arch, {"id": run.env_spec.id, "profile": run.config.profile},
+        state=doc, obs_mean=mean, obs_std=std, arrays={**arrays, **extra},
+        meta={"deepga": __version__, "run_id": run.run_id, "generation": state["generation"]},
+    )
+
+
+def checkpoint_partial(run: Run, wall_s: float) -> None:
+    """Rewrite checkpoint.dga alone with the episodes finished so far (the other files change per generation)."""
+    try:
+        dga.write(run.folder / "checkpoint.dga", _population_file(run, run.last_record, wall_s))
+    except OSError as e:
+        raise CheckpointWriteError(_io_message(run.folder, e)) from None
+
+
 def _checkpoint(run: Run, record: dict) -> None:
     s = run.strategy
-    genomes, state = s.state()
-    mean, std = run.obs_norm or (None, None)
-    pop = dga.PopulationFile(
-        tuple(genomes), run.table.identity, run.arch, {"id": run.env_spec.id, "profile": run.config.profile},
-        state={"run_id": run.run_id, "strategy": state, "frames_total": run.frames_total, "wall_s": run.wall_s,
-               "last_record": record},
-        obs_mean=mean, obs_std=std, arrays=s.arrays(),
-        meta={"deepga": __version__, "run_id": run.run_id, "generation": s.generation},
-    )
+    run.boundary = _snapshot(run)
+    run.last_record = record
+    pop = _population_file(run, record, run.wall_s)
     folder = run.folder
     try:
         data = s.generation_data()
@@ -257,27 +309,60 @@ def budget_left(run: Run) -> bool:
     return c.generations is None or run.strategy.generation < c.generations
 
 
-def train(run: Run):
-    """Run generations until the budget is spent, yielding one record (a dict) per generation."""
+def train(run: Run, progress=None, stop=None, checkpoint_every: float = CHECKPOINT_EVERY_S, clock=time.monotonic):
+    """Run generations until the budget is spent, yielding one record (a dict) per generation.
+
+    Args:
+        progress: called with a `generation.GenerationProgress` after every finished episode.
+        stop: a `threading.Event`; once set, the generation in progress is abandoned after its
+            finished episodes are checkpointed, `run.stopped` says where, and the iteration ends.
+        checkpoint_every: seconds between checkpoints inside a generation.
+        clock: seconds, for `checkpoint_every` (tests pass a fake one).
+    """
     setup = WorkerSetup(run.env_spec, run.arch, str(run.table.path), run.table.identity, run.options.slots,
                         run.config.max_episode_frames, run.options.device, run.obs_norm, run.options.group)
     if not budget_left(run):
         return
-    evaluator = make_evaluator(setup, run.options.workers, run.table, run.options.ray)
+    if run.boundary is None:
+        run.boundary = _snapshot(run)
+    if not (run.folder / "checkpoint.dga").exists():  # a run stopped or killed in generation 1 keeps its statistics
+        checkpoint_partial(run, run.wall_s)
+    evaluator = None
     try:
         while budget_left(run):
+            if run.partial is None or run.partial.generation != run.strategy.generation + 1:
+                run.partial = Partial(run.strategy.generation + 1)
+            if stop is not None and stop.is_set():
+                run.stopped = StopPoint(run.partial.generation, len(run.partial.results),
+                                        run.strategy.episodes_in_generation())
+                return
+            if evaluator is None:
+                evaluator = make_evaluator(setup, run.options.workers, run.table, run.options.ray)
             t0 = time.perf_counter()
-            record = None
-            while record is None:
-                tasks = run.strategy.ask()
-                outcomes = evaluator.evaluate(tasks, run.strategy.parents)
-                record = run.strategy.tell(outcomes)
+            last = clock()
+
+            def on_episode(p):
+                nonlocal last
+                if progress is not None:
+                    progress(p)
+                if clock() - last >= checkpoint_every:
+                    checkpoint_partial(run, run.wall_s + time.perf_counter() - t0)
+                    last = clock()
+
+            record = play_generation(run.strategy, evaluator, run.partial, run.frames_total, stop, on_episode)
             dt = time.perf_counter() - t0
-            run.frames_total += record["generation_frames"]
             run.wall_s += dt
+            if record is None:  # stopped: keep what was played, rebuild the strategy from the boundary on resume
+                checkpoint_partial(run, run.wall_s)
+                run.stopped = StopPoint(run.partial.generation, len(run.partial.results),
+                                        run.strategy.episodes_in_generation())
+                return
+            run.partial = None
+            run.frames_total += record["generation_frames"]
             record = dict(record, frames=run.frames_total, wall_s=round(run.wall_s, 3),
                           fps=round(record["generation_frames"] / max(dt, 1e-9), 1))
             _checkpoint(run, record)
             yield record
     finally:
-        evaluator.close()
+        if evaluator is not None:
+            evaluator.close()

@@ -169,6 +169,16 @@ class Strategy:
         return self._finish(self._candidates[best], means[best], means, self._train_frames + frames,
                             None if bcs is None else bcs[best])
 
+    def episodes_in_generation(self) -> int:
+        """Episodes the next generation plays, both phases (the population, its replayed elite, the candidates)."""
+        c = self.config
+        return c.population * c.episodes + (c.episodes if self._replays_elite() else 0) + c.elite_candidates * c.elite_episodes
+
+    @property
+    def phase(self) -> str:
+        """The phase the next `ask` plays: "population" or "elite" (re-evaluation of the candidates)."""
+        return self._phase
+
     def _replays_elite(self) -> bool:
         return self.config.elite_episodes == 0 and self.elite is not None
 
