@@ -53,10 +53,7 @@ class DeepgaGroup(click.Group):
         except click.ClickException as e:
             e.show()
             sys.exit(e.exit_code)
-        except click.exceptions.Abort:
-            click.echo("deepga: aborted", err=True)
-            sys.exit(1)
-        except KeyboardInterrupt:
+        except (click.exceptions.Abort, KeyboardInterrupt):  # click turns Ctrl-C into Abort
             click.echo("deepga: interrupted; `deepga resume RUN` continues a training run", err=True)
             sys.exit(130)
         sys.exit(rv if isinstance(rv, int) else 0)
