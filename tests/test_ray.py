@@ -205,6 +205,9 @@ class _Borrowed:
     def evaluate(self, tasks, parents):
         return self.ev.evaluate(tasks, parents)
 
+    def play(self, episodes, parents, stop=None):
+        return self.ev.play(episodes, parents, stop)
+
     def close(self):
         pass
 
@@ -218,6 +221,31 @@ def test_training_on_ray_writes_the_same_run(shared, tmp_path, noise_cache, monk
     assert len(records) == 2
     assert timing_free(on_ray) == timing_free(local)
     assert files(on_ray) == files(local)
+
+
+def test_stopped_inside_generations_on_ray_resumes_to_the_same_run(shared, tmp_path, noise_cache, monkeypatch):
+    """Stop a Ray run twice mid-generation (generation 1 included); resumes on Ray end as a local run."""
+    import threading
+
+    local = tmp_path / "local"
+    list(run_mod.train(run_mod.start(local, TINY, OPTIONS, cache_dir=noise_cache)))
+    monkeypatch.setattr(run_mod, "make_evaluator", lambda *a, **kw: _Borrowed(shared))
+    folder = tmp_path / "ray"
+    run = run_mod.start(folder, TINY, OPTIONS, cache_dir=noise_cache)
+    for at in (2, 15):  # episodes into the command: in generation 1, then in generation 2's population
+        stop, seen = threading.Event(), []
+
+        def progress(p):
+            seen.append(p)
+            if len(seen) == at:
+                stop.set()
+
+        list(run_mod.train(run, progress=progress, stop=stop))
+        assert run.stopped is not None and run.stopped.episodes_done >= 1
+        run = run_mod.resume(folder, options=OPTIONS, cache_dir=noise_cache)
+    list(run_mod.train(run))
+    assert timing_free(folder) == timing_free(local)
+    assert files(folder) == files(local)
 
 
 def test_lost_node_costs_time_and_a_new_node_is_used(cluster, shared, phases, monkeypatch):

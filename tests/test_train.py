@@ -110,12 +110,15 @@ def _cli_train(folder, cache, extra=()):
 
 
 def test_sigkill_at_random_moments_resumes_to_same_result(straight, tmp_path, noise_cache):
-    """Kill a CLI run with SIGKILL several times (also mid-checkpoint); resumes end where a clean run ends."""
+    """Kill a CLI run with SIGKILL several times (mid-generation, mid-checkpoint, in generation 1 too); resumes
+    with a checkpoint of the finished episodes every 0.3 s end where a clean run ends."""
     folder, _ = straight
     killed = tmp_path / "killed"
     env = dict(os.environ, DEEPGA_CACHE_DIR=str(noise_cache), PYTHONPATH=str(REPO))
     rng = random.Random(1)
-    proc = subprocess.Popen(_cli_train(killed, noise_cache), env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+    every = ["--checkpoint-every", "0.3"]
+    proc = subprocess.Popen(_cli_train(killed, noise_cache, every), env=env, stdout=subprocess.DEVNULL,
+                            stderr=subprocess.PIPE)
     kills = 0
     for _ in range(12):
         time.sleep(rng.uniform(1.5, 5.0))
@@ -124,8 +127,9 @@ def test_sigkill_at_random_moments_resumes_to_same_result(straight, tmp_path, no
         proc.send_signal(signal.SIGKILL)
         proc.wait()
         kills += 1
-        resume = [sys.executable, "-m", "deepga_cli", "resume", str(killed), "--quiet", "--workers", "1", "--slots", "4"]
-        cmd = resume if (killed / "config.json").exists() else _cli_train(killed, noise_cache, ["--force"])
+        resume = [sys.executable, "-m", "deepga_cli", "resume", str(killed), "--quiet", "--workers", "1", "--slots", "4",
+                  *every]
+        cmd = resume if (killed / "config.json").exists() else _cli_train(killed, noise_cache, ["--force", *every])
         proc = subprocess.Popen(cmd, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
     assert proc.wait(timeout=300) == 0, proc.stderr.read().decode()
     assert kills >= 2

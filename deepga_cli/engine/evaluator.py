@@ -76,19 +76,21 @@ class WorkerSetup:
 
     def __init__(self, env_spec, arch: Architecture, noise_path: str | None, noise: NoiseIdentity | None,
                  n_slots: int, max_frames: int, device: str = "cpu", obs_norm=None, group: int = 8,
-                 weights: np.ndarray | None = None):
+                 weights: np.ndarray | None = None, obs_stats: bool = False, min_rows: int = 1):
         self.env_spec, self.arch_json, self.noise_path = env_spec, arch.to_json(), noise_path
         self.noise_json = None if noise is None else noise.to_json()
         self.n_slots, self.max_frames = n_slots, max_frames
         self.device, self.obs_norm, self.group = device, obs_norm, group
         self.weights = None if weights is None else np.ascontiguousarray(weights, dtype=np.float32)  # `("w",)` items
+        self.obs_stats, self.min_rows = obs_stats, min_rows  # see `EpisodeRunner`
 
     def runner(self, table: NoiseTable | None = None) -> EpisodeRunner:
         if table is None and self.noise_path is not None:
             table = NoiseTable.open_file(self.noise_path)
             table.require(NoiseIdentity.from_json(self.noise_json), "run")
         return EpisodeRunner(self.env_spec, Architecture.from_json(self.arch_json), table, self.n_slots,
-                             self.max_frames, self.device, self.obs_norm, self.group)
+                             self.max_frames, self.device, self.obs_norm, self.group,
+                             obs_stats=self.obs_stats, min_rows=self.min_rows)
 
 
 class Evaluator:

@@ -27,32 +27,32 @@ computed from executing 10,000 random policies in the environment."
 How the network then uses them (``(obs - mean) / std``, and the paper's code
 clipped the result to [-5, 5]) is the policy's business, not this module's.
 
-Determinism. Many policies play at once in the slots of one env (`n_slots`),
-a finished slot refilled at once with the next policy. An episode's
-trajectory depends only on its seed and its actions (the slot contract) and
-a policy's actions only on its own weights and observations, so each
-episode's sums are computed in step order inside the episode, and the
-episodes' sums are added in policy order. The result is therefore the same
-bytes for any `n_slots` (tests/test_envs_mujoco.py checks it).
+Determinism. The episodes are work items of the training evaluators (one
+`EpisodeRunner` per worker, inline or in processes): many policies play at
+once in the slots of each worker (`n_slots`), a finished slot refilled at
+once with the next policy. An episode's trajectory depends only on its seed
+and its actions (the slot contract) and a policy's actions only on its own
+weights and observations, so the runner sums each episode's observations in
+step order inside the episode, and the episodes' sums are added here in
+policy order. The result is therefore the same bytes for any `n_slots` and
+any number of workers (tests/test_envs_mujoco.py checks it).
 """
 
 from __future__ import annotations
 
 from collections.abc import Callable
-from contextlib import closing
 
 import numpy as np
-import torch
 
+from deepga_cli.engine.evaluator import WorkerSetup, make_evaluator
 from deepga_cli.engine.seeding import episode_seeds, stream
-from deepga_cli.engine.worker import one_torch_thread
-from deepga_cli.envs.registry import EnvSpec, env_info, make_slots
+from deepga_cli.engine.worker import Episode, one_torch_thread
+from deepga_cli.envs.registry import EnvSpec, env_info
 from deepga_cli.errors import ConfigError
 from deepga_cli.genome.arch import Architecture
-from deepga_cli.genome.decode import check_offsets, init_params
+from deepga_cli.genome.decode import check_offsets
 from deepga_cli.genome.genome import Genome
 from deepga_cli.genome.noise import NoiseTable
-from deepga_cli.policies.torch_net import BatchedPolicy
 
 STD_FLOOR = 0.1  # the paper's code floored the variance at 1e-2: no dimension is divided by less than 0.1
 PAPER_POLICIES = 10_000  # random policies the paper ran for its Humanoid statistics
@@ -71,7 +71,7 @@ def policy_offsets(arch: Architecture, table: NoiseTable, n_policies: int, seed:
 
 def compute_obs_stats(
     spec: EnvSpec, arch: Architecture, table: NoiseTable, n_policies: int, seed: int, max_frames: int,
-    n_slots: int = 32, progress: Progress | None = None,
+    n_slots: int = 32, progress: Progress | None = None, workers: int = 1,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Per-dimension mean and standard deviation of the observations of random policies.
 
@@ -82,7 +82,8 @@ def compute_obs_stats(
         n_policies: random policies, one episode each (the paper: 10,000).
         seed: the run seed; it fixes the policies and the episodes.
         max_frames: episode cap in the env's frames (MuJoCo: steps).
-        n_slots: episodes played side by side; the result does not depend on it.
+        n_slots: episodes played side by side per worker; the result does not depend on it.
+        workers: evaluation processes (1: this process); the result does not depend on it either.
         progress: called with (episodes done, n_policies) as episodes end.
 
     Returns:
@@ -110,64 +111,30 @@ def compute_obs_stats(
         raise ConfigError(f"n_policies and n_slots must be at least 1, got {n_policies} and {n_slots}")
     offsets = policy_offsets(arch, table, n_policies, seed)
     n_slots = min(n_slots, n_policies)
+    n_workers = min(workers, n_policies)
+    # MIN_BATCH rows at least: the forward shapes these statistics were always computed with.
+    setup = WorkerSetup(spec, arch, None if table.path is None else str(table.path), table.identity, n_slots,
+                        max_frames, obs_stats=True, min_rows=MIN_BATCH, group=1)
+    items = [Episode(i, Genome(int(o)), episode_seeds(seed, "obs-stats", 0, i, 1)[0]) for i, o in enumerate(offsets)]
     dim = info.obs_shape[0]
-    policy = BatchedPolicy(arch)
-    rows = max(n_slots, MIN_BATCH)
-    weights = torch.zeros(rows, arch.n_params, dtype=torch.float32)
-    obs = np.zeros((rows, dim), dtype=np.float32)
-    owner = np.full(n_slots, -1, dtype=np.int64)  # the policy each slot plays
-    ep_sum = np.zeros((n_slots, dim))  # float64: the current episode's sums per slot, in step order
-    ep_sq = np.zeros((n_slots, dim))
-    ep_n = np.zeros(n_slots, dtype=np.int64)
     total_sum, total_sq, total_n = np.zeros(dim), np.zeros(dim), 0
     finished: dict[int, tuple[np.ndarray, np.ndarray, int]] = {}  # episodes ended, not yet added in order
-    next_policy = merged = 0
-
-    def add(slots: np.ndarray, x: np.ndarray) -> None:
-        x = x.astype(np.float64)
-        ep_sum[slots] += x
-        ep_sq[slots] += x * x
-        ep_n[slots] += 1
-
-    def start(slots: np.ndarray) -> None:
-        nonlocal next_policy
-        slots = slots[: n_policies - next_policy]
-        if slots.size == 0:
-            return
-        ids = np.arange(next_policy, next_policy + slots.size)
-        next_policy += slots.size
-        for slot, i in zip(slots.tolist(), ids.tolist()):
-            weights[slot] = torch.from_numpy(init_params(arch, table, int(offsets[i])))
-        seeds = np.array([episode_seeds(seed, "obs-stats", 0, i, 1)[0] for i in ids.tolist()], dtype=np.int64)
-        owner[slots] = ids
-        ep_sum[slots], ep_sq[slots], ep_n[slots] = 0.0, 0.0, 0
-        first = env.reset_slots(slots, seeds)
-        obs[slots] = first
-        add(slots, first)
-
-    with closing(make_slots(spec, n_slots, max_frames)) as env, one_torch_thread():
-        start(np.arange(n_slots))
-        while True:
-            live = env.active
-            if not live.any():
-                break
-            actions = policy.act(weights, torch.from_numpy(obs).unsqueeze(1))[:n_slots, 0].numpy()
-            new_obs, _, done, _ = env.step(actions)
-            obs[:n_slots] = new_obs
-            going = np.flatnonzero(live & ~done)
-            add(going, new_obs[going])
-            ended = np.flatnonzero(done)
-            for slot in ended.tolist():
-                finished[int(owner[slot])] = (ep_sum[slot].copy(), ep_sq[slot].copy(), int(ep_n[slot]))
-            while merged in finished:  # add episodes in policy order, whichever slot played them
-                s, q, n = finished.pop(merged)
-                total_sum += s
-                total_sq += q
-                total_n += n
-                merged += 1
-            if ended.size and progress is not None:
-                progress(merged, n_policies)
-            start(ended)
+    merged = 0
+    with one_torch_thread():
+        evaluator = make_evaluator(setup, n_workers, table)
+        try:
+            for i, _, _, _, sums in evaluator.play(items, []):
+                finished[i] = sums
+                while merged in finished:  # add episodes in policy order, whichever slot or worker played them
+                    s, q, n = finished.pop(merged)
+                    total_sum += s
+                    total_sq += q
+                    total_n += n
+                    merged += 1
+                if progress is not None:
+                    progress(merged, n_policies)
+        finally:
+            evaluator.close()
     mean = total_sum / total_n
     var = np.maximum(total_sq / total_n - mean * mean, STD_FLOOR**2)
     return mean.astype(np.float32), np.sqrt(var).astype(np.float32)

@@ -122,7 +122,7 @@ def _normalisation(run: Run) -> tuple | None:
     from deepga_cli.engine.obs_stats import compute_obs_stats
 
     return compute_obs_stats(run.env_spec, run.arch, run.table, c.obs_norm_policies, c.seed, c.max_episode_frames,
-                             n_slots=run.options.slots)
+                             n_slots=run.options.slots, workers=run.options.workers)
 
 
 def start(folder, config: TrainConfig, options: RunOptions = RunOptions(), force: bool = False,

@@ -104,9 +104,10 @@ class _Lane:
         self.runner, self.n_slots = runner, n_slots
         self.slots = make_slots(env_spec, n_slots, max_frames)
         arch, device = runner.arch, runner.device
-        self.weights = np.zeros((n_slots, arch.n_params), dtype=np.float32)
+        rows = max(n_slots, runner.min_rows)
+        self.weights = np.zeros((rows, arch.n_params), dtype=np.float32)
         self.weights_t = torch.from_numpy(self.weights) if device == "cpu" else torch.zeros(
-            n_slots, arch.n_params, device=device)
+            rows, arch.n_params, device=device)
         self.obs = np.zeros((n_slots,) + tuple(self.slots.obs_shape), dtype=self.slots.obs_dtype)
         if arch.output == "argmax":
             self.actions = np.zeros(n_slots, dtype=np.int64)
@@ -122,6 +123,10 @@ class _Lane:
         self.base = None  # a BackgroundPolicy's per-row background responses (EpisodeRunner sets it up)
         self.out = None  # its outputs: a numpy array (CPU) or a pinned host tensor being filled (GPU)
         self.ready = None  # CUDA event recorded after the outputs' copy to the host
+        if runner.obs_stats:  # per slot: float64 sums of the observations its episode acted on, in step order
+            dim = int(np.prod(self.slots.obs_shape))
+            self.obs_sum, self.obs_sq = np.zeros((n_slots, dim)), np.zeros((n_slots, dim))
+            self.obs_n = np.zeros(n_slots, dtype=np.int64)
 
     def _load(self, row: int, genome) -> None:
         if isinstance(genome, np.ndarray):
@@ -161,6 +166,8 @@ class _Lane:
             self.key[slot] = ep.key
             self.ret[slot] = 0.0
             self.frames[slot] = 0
+            if self.runner.obs_stats:
+                self.obs_sum[slot], self.obs_sq[slot], self.obs_n[slot] = 0.0, 0.0, 0
             new.append((slot, ep.seed))
         if new:
             idx = np.array([s for s, _ in new], dtype=np.int64)
@@ -170,7 +177,15 @@ class _Lane:
         """Start the forward of every row (on a GPU it runs while the caller steps another lane's envs)."""
         runner, k = self.runner, len(self.row_slots)
         m = max(len(r) for r in self.row_slots)
-        self.grid = np.array([r + r[:1] * (m - len(r)) for r in self.row_slots], dtype=np.int64)  # (k, m) env slots
+        if runner.obs_stats:
+            live = np.array([s for r in self.row_slots for s in r], dtype=np.int64)
+            x = self.obs[live].reshape(len(live), -1).astype(np.float64)
+            self.obs_sum[live] += x
+            self.obs_sq[live] += x * x
+            self.obs_n[live] += 1
+        rows = self.row_slots + self.row_slots[:1] * (runner.min_rows - k)  # padding rows: outputs dropped
+        self.grid = np.array([r + r[:1] * (m - len(r)) for r in rows], dtype=np.int64)  # (k, m) env slots
+        k = len(rows)
         obs = self.obs[self.grid.reshape(-1)]
         with torch.inference_mode():
             if runner.device == "cpu":
@@ -213,7 +228,10 @@ class _Lane:
             slots = self.row_slots[row]
             for slot in [s for s in slots if done[s]]:
                 bc = bcs.get(slot)
-                yield self.key[slot], float(self.ret[slot]), int(self.frames[slot]), None if bc is None else tuple(bc)
+                result = (self.key[slot], float(self.ret[slot]), int(self.frames[slot]), None if bc is None else tuple(bc))
+                if self.runner.obs_stats:
+                    result += ((self.obs_sum[slot].copy(), self.obs_sq[slot].copy(), int(self.obs_n[slot])),)
+                yield result
                 slots.remove(slot)
                 self.free.append(slot)
             if not slots:
@@ -237,8 +255,11 @@ class EpisodeRunner:
     """
 
     def __init__(self, env_spec, arch: Architecture, table: NoiseTable | None, n_slots: int, max_frames: int,
-                 device: str = "cpu", obs_norm=None, group: int = 8, lanes: int | None = None):
+                 device: str = "cpu", obs_norm=None, group: int = 8, lanes: int | None = None,
+                 obs_stats: bool = False, min_rows: int = 1):
         self.arch, self.table, self.n_slots, self.device = arch, table, n_slots, device
+        self.obs_stats = obs_stats  # results carry a 5th item: (sum, sum of squares, count) of the observations
+        self.min_rows = min_rows  # forwards cover at least this many weight rows (padded with the first row)
         lanes = (1 if device == "cpu" else 2) if lanes is None else lanes
         lanes = max(1, min(lanes, n_slots))
         sizes = [n_slots // lanes + (i < n_slots % lanes) for i in range(lanes)]
@@ -280,7 +301,9 @@ class EpisodeRunner:
 
         `behavior` is the episode's behaviour characteristic (a tuple of
         floats, e.g. the Hard Maze's final (x, y)) when the slots offer one
-        (``slots.bc_dim``), else None.
+        (``slots.bc_dim``), else None. A runner built with `obs_stats` adds a
+        fifth item: ``(sum, sum of squares, count)`` of the raw observations
+        the episode acted on (float64, summed in step order; `obs_stats`).
 
         `more` is called whenever slots are free and the local queue is empty;
         it returns a list of further episodes, or an empty list when there are none.
