@@ -61,7 +61,7 @@ def fake_generations(run, n: int, rng) -> None:
             tasks = s.ask()
             record = s.tell([Outcome(tuple(rng.normal(100, 30, len(t.seeds))), tuple([2000] * len(t.seeds)))
                              for t in tasks])
-        run_mod._checkpoint(run, dict(record, frames=0, wall_s=0.0, fps=0.0))
+        run_mod._checkpoint(run, record.replace(frames=0, wall_s=0.0, fps=0.0))
 
 
 def checkpoint_cost(folder: Path, cache: str, repeats: int) -> tuple[float, int]:

@@ -3,12 +3,14 @@
 from __future__ import annotations
 
 import hashlib
+import json
 
 import numpy as np
 import pytest
 
 from deepga_cli.engine.config import TrainConfig
 from deepga_cli.engine.novelty import novelty
+from deepga_cli.engine.state import from_checkpoint, to_checkpoint
 from deepga_cli.engine.strategies import STRATEGIES, NoveltySearch, Outcome
 
 N_PARAMS, TABLE = 1000, 1_000_000
@@ -106,9 +108,11 @@ def test_state_round_trip_resumes_exactly(algo):
     a = STRATEGIES[algo](c, N_PARAMS, TABLE)
     for _ in range(3):
         generation(a)
-    genomes, state = a.state()
+    genomes, doc, arrays = to_checkpoint(a.state, a.name)
+    doc = json.loads(json.dumps(doc))  # as a checkpoint's JSON header holds it
     b = STRATEGIES[algo](c, N_PARAMS, TABLE)
-    b.restore(genomes, state, a.arrays())
+    b.restore(from_checkpoint(type(a.state), genomes, doc, arrays))
+    assert b.state == a.state
     ra, rb = [generation(a) for _ in range(3)], [generation(b) for _ in range(3)]
     assert ra == rb
     assert a.parents == b.parents
@@ -143,5 +147,31 @@ def test_derived_seed_mode_never_repeats_a_child_of_a_surviving_parent(algo):
             assert g.children is not None and len(g.children) == len(g)
             assert (g.parent.digest(), g.children[-1]) not in seen
             seen.add((g.parent.digest(), g.children[-1]))
-    genomes, state = s.state()
-    assert len(state["child_counts"]) == len(s.parents)
+    assert len(s.state.child_counts) == len(s.parents)
+
+
+@pytest.mark.parametrize("algo", sorted(STRATEGIES))
+def test_a_checkpoint_state_of_deepga_0_1_still_resumes(algo):
+    """The hand-written layout older checkpoints hold (parents, elite, best; n_parents, has_elite, ...)."""
+    s = STRATEGIES[algo](config(algo=algo, seed_mode="derived", elite_episodes=0), N_PARAMS, TABLE)
+    for _ in range(3):
+        generation(s)
+    st = s.state
+    legacy = {"strategy": algo, "generation": st.generation, "n_parents": len(st.parents), "has_elite": True,
+              "elite_score": st.elite_score, "best_score": st.best_score, "best_generation": st.best_generation,
+              "child_counts": list(st.child_counts), "elite_behavior": list(st.elite_behavior)}
+    arrays = {}
+    if algo == "ns":
+        legacy["carried_behavior"] = list(st.carried_behavior)
+        arrays["archive"] = st.archive
+    back = from_checkpoint(type(st), list(st.parents) + [st.elite, st.best], legacy, arrays)
+    assert back == st
+    if algo == "ns":
+        np.testing.assert_array_equal(back.archive, st.archive)
+
+
+def test_ga_ns_is_the_ga_with_another_selection_rule():
+    ga, ns = STRATEGIES["ga"], STRATEGIES["ns"]
+    assert issubclass(ns, ga)
+    own = {k for k in vars(ns) if not k.startswith("__")}
+    assert own == {"name", "selection"}  # no method of the GA is overridden

@@ -73,7 +73,7 @@ class GenerationProgress:
 
 
 def play_generation(strategy, evaluator, partial: Partial, frames_before: int,
-                    stop: threading.Event | None = None, on_episode=None) -> dict | None:
+                    stop: threading.Event | None = None, on_episode=None):
     """Play (the rest of) one generation; its record, or None if `stop` was set before it ended.
 
     `on_episode(GenerationProgress)` is called after every finished episode.

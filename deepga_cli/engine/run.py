@@ -33,6 +33,8 @@ from deepga_cli import __version__
 from deepga_cli.engine.config import RunOptions, TrainConfig
 from deepga_cli.engine.evaluator import WorkerSetup, make_evaluator
 from deepga_cli.engine.generation import Partial, play_generation
+from deepga_cli.engine.records import GenerationRecord
+from deepga_cli.engine.state import from_checkpoint, to_checkpoint
 from deepga_cli.engine.strategies import STRATEGIES, Strategy
 from deepga_cli.engine.worker import check_device
 from deepga_cli.envs import env_info, resolve_env
@@ -197,8 +199,9 @@ def resume(folder, frames: int | None = None, generations: int | None = None, op
             raise RunFolderError(f"{ckpt} does not belong to the run in {folder}/config.json")
         run.table.require(pop.noise, "checkpoint")
         arrays = {k: v for k, v in pop.arrays.items() if not k.startswith("partial_")}
-        run.strategy.restore(list(pop.genomes), pop.state["strategy"], arrays)
-        run.boundary = (list(pop.genomes), pop.state["strategy"], arrays)
+        run.strategy.restore(from_checkpoint(run.strategy.selection.state_type, list(pop.genomes),
+                                             pop.state["strategy"], arrays))
+        run.boundary = _snapshot(run)
         run.obs_norm = None if pop.obs_mean is None else (pop.obs_mean, pop.obs_std)
         run.frames_total = int(pop.state["frames_total"])
         run.wall_s = float(pop.state["wall_s"])
@@ -248,8 +251,7 @@ def _genome_file(run: Run, genome, score: float, generation: int, role: str) -> 
 
 def _snapshot(run: Run) -> tuple:
     """The strategy's state at a generation boundary: what every checkpoint until the next boundary holds."""
-    genomes, state = run.strategy.state()
-    return list(genomes), state, dict(run.strategy.arrays())
+    return to_checkpoint(run.strategy.state, run.strategy.name)
 
 
 def _population_file(run: Run, record: dict | None, wall_s: float) -> dga.PopulationFile:
@@ -277,11 +279,11 @@ def checkpoint_partial(run: Run, wall_s: float) -> None:
         raise CheckpointWriteError(_io_message(run.folder, e)) from None
 
 
-def _checkpoint(run: Run, record: dict) -> None:
+def _checkpoint(run: Run, record: GenerationRecord) -> None:
     s = run.strategy
     run.boundary = _snapshot(run)
-    run.last_record = record
-    pop = _population_file(run, record, run.wall_s)
+    run.last_record = record.to_json()
+    pop = _population_file(run, run.last_record, run.wall_s)
     folder = run.folder
     try:
         data = s.generation_data()
@@ -294,7 +296,7 @@ def _checkpoint(run: Run, record: dict) -> None:
         dga.write(folder / "best.dga", _genome_file(run, s.best, s.best_score, s.best_generation, "best"))
         dga.write(folder / "checkpoint.dga", pop)
         with open(folder / "log.jsonl", "a") as f:
-            f.write(json.dumps(record, sort_keys=True) + "\n")
+            f.write(json.dumps(run.last_record, sort_keys=True) + "\n")
             f.flush()
             os.fsync(f.fileno())
         fsync_dir(folder)
@@ -310,7 +312,7 @@ def budget_left(run: Run) -> bool:
 
 
 def train(run: Run, progress=None, stop=None, checkpoint_every: float = CHECKPOINT_EVERY_S, clock=time.monotonic):
-    """Run generations until the budget is spent, yielding one record (a dict) per generation.
+    """Run generations until the budget is spent, yielding one `GenerationRecord` per generation.
 
     Args:
         progress: called with a `generation.GenerationProgress` after every finished episode.
@@ -358,9 +360,9 @@ def train(run: Run, progress=None, stop=None, checkpoint_every: float = CHECKPOI
                                         run.strategy.episodes_in_generation())
                 return
             run.partial = None
-            run.frames_total += record["generation_frames"]
-            record = dict(record, frames=run.frames_total, wall_s=round(run.wall_s, 3),
-                          fps=round(record["generation_frames"] / max(dt, 1e-9), 1))
+            run.frames_total += record.generation_frames
+            record = record.replace(frames=run.frames_total, wall_s=round(run.wall_s, 3),
+                                    fps=round(record.generation_frames / max(dt, 1e-9), 1))
             _checkpoint(run, record)
             yield record
     finally:
