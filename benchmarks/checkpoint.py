@@ -101,7 +101,7 @@ def play_rate(folder: Path, cache: str, seconds: float) -> float:
     return frames / dt
 
 
-def sigint_exit(folder: Path, cache: str, workers: int) -> tuple[float, int, str]:
+def sigint_exit(folder: Path, cache: str, workers: int, wait_s: float) -> tuple[float, int, str]:
     env = dict(os.environ, DEEPGA_CACHE_DIR=cache, PYTHONPATH=str(REPO))
     cmd = [sys.executable, "-m", "deepga_cli", "train", "--env", "Frostbite", "--arch", "atari-large",
            "--population", "1000", "--truncation", "20", "--elite-candidates", "10", "--elite-episodes", "30",
@@ -111,7 +111,7 @@ def sigint_exit(folder: Path, cache: str, workers: int) -> tuple[float, int, str
     ckpt = folder / "checkpoint.dga"
     while not ckpt.exists():  # written when training starts; give the workers time to be mid-episode
         time.sleep(0.1)
-    time.sleep(10.0)
+    time.sleep(wait_s)
     t0 = time.perf_counter()
     proc.send_signal(signal.SIGINT)
     _, err = proc.communicate(timeout=120)
@@ -126,6 +126,7 @@ def main() -> None:
     ap.add_argument("--repeats", type=int, default=20)
     ap.add_argument("--play-seconds", type=float, default=20.0)
     ap.add_argument("--workers", type=int, default=2)
+    ap.add_argument("--wait", type=float, default=30.0, help="seconds of training before the SIGINT")
     args = ap.parse_args()
     cache = os.environ.get("DEEPGA_CACHE_DIR") or tempfile.mkdtemp(prefix="deepga-cache")
     print(f"load average before: {os.getloadavg()[0]:.2f}")
@@ -137,8 +138,8 @@ def main() -> None:
               f" ({fps * args.every:,.0f} frames per {args.every:g} s interval)")
         print(f"checkpoint cost: {write_s:.4f} s per {args.every:g} s = {100 * write_s / args.every:.3f}% of"
               f" training throughput (target <= 1%)")
-        dt, code, line = sigint_exit(tmp / "sig", cache, args.workers)
-        print(f"SIGINT to exit with {args.workers} workers playing: {dt:.2f} s, exit code {code}"
+        dt, code, line = sigint_exit(tmp / "sig", cache, args.workers, args.wait)
+        print(f"SIGINT to exit, {args.wait:g} s into training with {args.workers} workers: {dt:.2f} s, exit code {code}"
               f" (target <= 2 s + one checkpoint write = {2 + write_s:.2f} s); it printed: {line}")
     print(f"load average after: {os.getloadavg()[0]:.2f}")
 

@@ -202,7 +202,7 @@ def _worker_main(wid: int, ppid: int, setup: WorkerSetup, ctrl, tasks_q, results
 class ProcessEvaluator(Evaluator):
     """Worker processes sharing the memory-mapped noise table; only seeds travel."""
 
-    def __init__(self, setup: WorkerSetup, n_workers: int):
+    def __init__(self, setup: WorkerSetup, n_workers: int, stop: threading.Event | None = None):
         ctx = mp.get_context("spawn")
         self.n, self.group = n_workers, setup.group
         self.rows = play_rows(Architecture.from_json(setup.arch_json), setup.device, setup.n_slots)
@@ -227,7 +227,10 @@ class ProcessEvaluator(Evaluator):
         try:
             ready = 0
             while ready < n_workers:
-                msg = self._get()
+                msg = self._get(stop)
+                if msg is None:  # stopped while the workers start: they are not waited for
+                    self.broken = True
+                    break
                 if msg[0] == "ready":
                     ready += 1
         except BaseException:
@@ -329,8 +332,12 @@ def default_workers() -> int:
         return os.cpu_count() or 1
 
 
-def make_evaluator(setup: WorkerSetup, workers: int, table: NoiseTable | None = None, ray_address: str | None = None):
-    """Inline for one worker, processes for more (0 = one per CPU), Ray actors given a cluster address."""
+def make_evaluator(setup: WorkerSetup, workers: int, table: NoiseTable | None = None, ray_address: str | None = None,
+                   stop: threading.Event | None = None):
+    """Inline for one worker, processes for more (0 = one per CPU), Ray actors given a cluster address.
+
+    A `stop` set while worker processes start ends the wait for them (the evaluator then plays nothing).
+    """
     if ray_address:
         from deepga_cli.engine.ray_evaluator import make_ray_evaluator
 
@@ -338,4 +345,4 @@ def make_evaluator(setup: WorkerSetup, workers: int, table: NoiseTable | None = 
     n = workers or default_workers()
     if n == 1:
         return InlineEvaluator(setup, table)
-    return ProcessEvaluator(setup, n)
+    return ProcessEvaluator(setup, n, stop)

@@ -339,7 +339,9 @@ def train(run: Run, progress=None, stop=None, checkpoint_every: float = CHECKPOI
                                         run.strategy.episodes_in_generation())
                 return
             if evaluator is None:
-                evaluator = make_evaluator(setup, run.options.workers, run.table, run.options.ray)
+                evaluator = make_evaluator(setup, run.options.workers, run.table, run.options.ray, stop=stop)
+                if stop is not None and stop.is_set():
+                    continue  # stopped while the workers started: the check above ends the run
             t0 = time.perf_counter()
             last = clock()
 
