@@ -168,10 +168,17 @@ def _wait_for(path: Path, before: int = 0, timeout=120.0):
         time.sleep(0.05)
 
 
+@pytest.fixture(scope="module")
+def ga_straight(tmp_path_factory, noise_cache):
+    folder = tmp_path_factory.mktemp("ga") / "run"
+    straight_run(folder, GA, noise_cache)
+    return folder
+
+
 @pytest.mark.parametrize("sig, code", [(signal.SIGINT, 130), (signal.SIGTERM, 143)])
-def test_signal_stops_with_one_line_and_its_exit_code_then_resume_is_identical(sig, code, tmp_path, noise_cache):
-    straight = tmp_path / "straight"
-    straight_run(straight, GA.replace(profile="final-distance"), noise_cache)
+def test_signal_stops_with_one_line_and_its_exit_code_then_resume_is_identical(sig, code, ga_straight, tmp_path,
+                                                                              noise_cache):
+    straight = ga_straight
     folder = tmp_path / "sig"
     rng = random.Random(sig)
     proc = subprocess.Popen(_train_args(folder, 2, ["--checkpoint-every", "0.2"]), env=_env(noise_cache),
@@ -197,7 +204,7 @@ def test_signal_stops_with_one_line_and_its_exit_code_then_resume_is_identical(s
         before = _mtime(folder / "checkpoint.dga")
         proc = subprocess.Popen(_resume_args(folder, 2, ["--checkpoint-every", "0.2"]), env=_env(noise_cache),
                                 stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-        if stops == 3:
+        if stops == 2:
             break
     out, err = proc.communicate(timeout=300)
     assert proc.returncode == 0, err

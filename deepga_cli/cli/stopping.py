@@ -38,10 +38,7 @@ class StopOnSignal:
             finally:
                 os._exit(128 + signum)
         self.signum = signum
-        self.event.set()
-        sys.stderr.write(f"deepga: {signal.Signals(signum).name} received: saving the episodes played so far"
-                         " (press Ctrl-C again to quit at once)\n")
-        sys.stderr.flush()
+        self.event.set()  # the run prints its one "stopped in generation ..." line once the checkpoint is written
 
     def __enter__(self) -> StopOnSignal:
         if threading.current_thread() is threading.main_thread():
