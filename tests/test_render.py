@@ -72,3 +72,15 @@ def test_terminal_bar_names_the_generation_being_played_and_its_phase():
     assert "gen 3 population" in text and "gen 3 elite" in text
     assert "100/100 episodes, 40,000 frames; run 120,000/1,000,000 frames" in text
     assert "ETA 0:07:20" in text  # 40,000 frames in 20 s; 880,000 left
+
+
+def test_after_the_last_generation_the_bar_says_done_not_a_generation_beyond():
+    clock = FakeClock()
+    buf = io.StringIO()
+    run = fake_run(frames=10**12, generations=1)
+    record = {"generation": 1, "frames": 40_000, "fps": 100.0, "train_best": 1.0, "elite_score": 1.0}
+    with TrainDisplay(Console(file=buf, force_terminal=True, width=220), run, clock=clock) as d:
+        clock.t += 5.0
+        d.update(record)
+    text = buf.getvalue()
+    assert "gen 1/1 done" in text and "gen 2/1" not in text

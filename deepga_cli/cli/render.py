@@ -149,9 +149,11 @@ class TrainDisplay:
             c = self.run.config
             g = r["generation"]
             eta = self.pace.eta(r["frames"], float(g), self.clock())
+            over = r["frames"] >= c.frames or (c.generations is not None and g >= c.generations)
+            gens = f"/{c.generations:,}" if c.generations else ""
+            label = f"gen {g:,}{gens} done" if over else f"gen {g + 1:,}{gens}"  # the generation played next
             self.progress.update(self.task, completed=1000 * self.pace.fraction(r["frames"], g), info=self.info,
-                                 label=f"gen {g + 1:,}" + (f"/{c.generations:,}" if c.generations else ""),
-                                 eta=clock_text(eta))
+                                 label=label, eta=clock_text(0.0 if over else eta))
             self.progress.refresh()
         else:
             self.console.print(record_line(r, self.run.config.frames))
