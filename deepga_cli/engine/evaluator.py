@@ -109,11 +109,15 @@ class Evaluator:
 
 
 class InlineEvaluator(Evaluator):
-    """Plays everything in this process (one worker, no start-up cost)."""
+    """Plays everything in this process (one worker, no start-up cost).
 
-    def __init__(self, setup: WorkerSetup, table: NoiseTable | None = None):
+    `on_step(slots)`, if given, is called after every step of the env slots (`deepga eval --record` takes
+    its video frames there).
+    """
+
+    def __init__(self, setup: WorkerSetup, table: NoiseTable | None = None, on_step=None):
         torch.set_num_threads(1)  # one thread per worker: results never depend on thread count
-        self.setup, self.table = setup, table
+        self.setup, self.table, self.on_step = setup, table, on_step
         self.runner = setup.runner(table)
 
     def play(self, episodes, parents, stop=None):
@@ -122,13 +126,15 @@ class InlineEvaluator(Evaluator):
         if self.runner.cache is not None:
             self.runner.set_parents(parents)
 
-        def check(_slots):
-            if stop.is_set():
+        def check(slots):
+            if stop is not None and stop.is_set():
                 raise Interrupted
+            if self.on_step is not None:
+                self.on_step(slots)
 
         finished = False
         try:
-            yield from self.runner.run(list(episodes), on_step=None if stop is None else check)
+            yield from self.runner.run(list(episodes), on_step=None if stop is None and self.on_step is None else check)
             finished = True
         except Interrupted:
             pass

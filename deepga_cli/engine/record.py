@@ -1,7 +1,7 @@
 """Record one test episode as a video at the emulator's full resolution (the paper's agent videos, Sec. 4.1).
 
 The episode is test episode 0 of `deepga eval` (the same seed, the same
-weights, the same slot loop), so its score is episode 0's score.  One video
+weights, the same evaluator and episode runner), so its score is episode 0's score.  One video
 frame per agent step: the slots' `render(slot)` after the step, for Atari
 ALE's 210x160 RGB screen of the step's last emulated frame, played at 60 Hz /
 frame skip = 15 frames per second, real time.  Right after a reset the
@@ -25,8 +25,9 @@ from pathlib import Path
 
 import numpy as np
 
-from deepga_cli.engine.evaluate import TEST_MAX_FRAMES, Net, eval_seeds, net_runner
-from deepga_cli.engine.worker import Episode
+from deepga_cli.engine.evaluate import TEST_MAX_FRAMES, Net, eval_seeds
+from deepga_cli.engine.evaluator import InlineEvaluator, WorkerSetup
+from deepga_cli.engine.worker import Episode, one_torch_thread
 from deepga_cli.envs import EnvSpec
 from deepga_cli.errors import ConfigError, DeepgaError, DependencyMissingError
 from deepga_cli.genome.atomic import fsync_dir
@@ -237,16 +238,20 @@ def record_episode(net: Net, spec: EnvSpec, path, seed: int = 0, max_frames: int
         >>> rec = record_episode(load_net("net.h5"), resolve_env("Frostbite"), "frostbite.gif")
     """
     path = check_target(path)
-    runner = net_runner(net, spec, 1, max_frames, device)
-    try:
-        render = getattr(runner.slots, "render", None)
-        if render is None:
-            raise RecordError(f"env {spec.id!r} (profile {spec.profile!r}) cannot be recorded: its slots"
-                              f" ({type(runner.slots).__name__}) have no render(slot); evaluate without --record")
-        fps = frames_per_second(spec, runner.slots)
-        with _video(path, fps) as writer:
-            episode = Episode(0, np.ascontiguousarray(net.theta, dtype=np.float32), eval_seeds(seed, 1)[0])
-            ((_, score, frames, _),) = runner.run([episode], on_step=lambda slots: writer.append(render(0)))
-        return Recording(path, score, frames, writer.count, fps)
-    finally:
-        runner.close()
+    theta = np.ascontiguousarray(net.theta, dtype=np.float32)
+    setup = WorkerSetup(spec, net.arch, None, None, 1, max_frames, device, net.obs_norm, weights=theta)
+    writer = None
+    with one_torch_thread():
+        evaluator = InlineEvaluator(setup, on_step=lambda slots: writer.append(render(0)))  # the one episode runner
+        try:
+            slots = evaluator.runner.slots
+            render = getattr(slots, "render", None)
+            if render is None:
+                raise RecordError(f"env {spec.id!r} (profile {spec.profile!r}) cannot be recorded: its slots"
+                                  f" ({type(slots).__name__}) have no render(slot); evaluate without --record")
+            fps = frames_per_second(spec, slots)
+            with _video(path, fps) as writer:
+                ((_, score, frames, _),) = evaluator.play([Episode(0, theta, eval_seeds(seed, 1)[0])], [])
+            return Recording(path, score, frames, writer.count, fps)
+        finally:
+            evaluator.close()
