@@ -26,8 +26,9 @@ def fake_run(frames=10**6, generations=None, done_generations=0, frames_total=0)
                          elite_episodes=0, frames=frames, generations=generations, noise_length=1 << 22)
     return SimpleNamespace(config=config, env_spec=SimpleNamespace(id="HardMaze-v0"),
                            arch=SimpleNamespace(name="mlp-small", n_params=1234), folder=Path("runs/x"),
-                           frames_total=frames_total, strategy=SimpleNamespace(generation=done_generations),
-                           stopped=None)
+                           frames_total=frames_total, partial=None, stopped=None,
+                           strategy=SimpleNamespace(generation=done_generations, phase="population",
+                                                    episodes_in_generation=lambda: 100))
 
 
 def test_eta_comes_from_the_runs_average_rate_against_the_binding_limit():
@@ -84,3 +85,16 @@ def test_after_the_last_generation_the_bar_says_done_not_a_generation_beyond():
         d.update(record)
     text = buf.getvalue()
     assert "gen 1/1 done" in text and "gen 2/1" not in text
+
+
+def test_a_plain_line_comes_every_30_s_even_while_no_episode_ends():
+    clock = FakeClock()
+    buf = io.StringIO()
+    with TrainDisplay(Console(file=buf, force_terminal=False, width=200), fake_run(frames=10**6), clock=clock) as d:
+        clock.t += 29.0
+        d.tick()  # what the display's thread does every second
+        assert "episodes" not in buf.getvalue()
+        clock.t += 1.0
+        d.tick()
+    lines = [line for line in buf.getvalue().splitlines() if line.startswith("gen ")]
+    assert lines == ["gen 1 population: 0/100 episodes, 0 frames; run 0/1,000,000 frames; ETA -:--:--"]

@@ -13,10 +13,13 @@ so tests render with a fake one.
 
 from __future__ import annotations
 
+import threading
 import time
 
 from rich.console import Console
 from rich.progress import BarColumn, Progress, TextColumn
+
+from deepga_cli.engine.generation import GenerationProgress
 
 PLAIN_EVERY_S = 30.0  # off a terminal: a progress line at least this often during a long generation
 REFRESH_S = 0.1  # on a terminal: redraw at most this often (episodes may end thousands of times a second)
@@ -83,6 +86,9 @@ class TrainDisplay:
         self.live = console.is_terminal and not quiet
         self.progress = None
         self.info = ""
+        self.latest = None  # the last progress seen (off a terminal)
+        self.lock = threading.Lock()
+        self._ticking = None  # the thread calling `tick`, off a terminal
 
     def __enter__(self):
         c, run = self.run.config, self.run
@@ -107,7 +113,19 @@ class TrainDisplay:
             self.task = self.progress.add_task("train", total=1000, label=f"gen {g}", stats="", eta=clock_text(None),
                                                info="", completed=1000 * self.pace.fraction(run.frames_total, g - 1))
             self.progress.refresh()
+        elif not self.quiet:
+            partial = getattr(run, "partial", None)
+            done = len(partial.results) if partial is not None else 0
+            self.latest = GenerationProgress(run.strategy.generation + 1, run.strategy.phase, done,
+                                             run.strategy.episodes_in_generation(), 0, run.frames_total)
+        if not self.live and not self.quiet and self.clock is time.monotonic:
+            self._ticking = threading.Event()
+            threading.Thread(target=self._tick_loop, args=(self._ticking,), daemon=True, name="progress").start()
         return self
+
+    def _tick_loop(self, done: threading.Event) -> None:
+        while not done.wait(1.0):
+            self.tick()
 
     def _texts(self, p) -> tuple[str, str, str, float]:
         """(label, stats, eta, fraction of the run) after progress `p`."""
@@ -133,7 +151,17 @@ class TrainDisplay:
             self.progress.update(self.task, completed=1000 * f, label=label, stats=stats, eta=eta, info=self.info)
             self.progress.refresh()
             self.last_draw = now
-        elif now - self.last_line >= PLAIN_EVERY_S:
+        else:
+            self.latest = p
+            self.tick()
+
+    def tick(self) -> None:
+        """Off a terminal: the progress line, if none was printed for `PLAIN_EVERY_S` (a thread calls this each second,
+        so a line comes even while no episode ends)."""
+        with self.lock:
+            p, now = self.latest, self.clock()
+            if p is None or now - self.last_line < PLAIN_EVERY_S:
+                return
             label, stats, eta, _ = self._texts(p)
             self.console.print(f"{label}: {stats}; ETA {eta}")
             self.last_line = now
@@ -143,7 +171,13 @@ class TrainDisplay:
         self.last = r
         if self.quiet:
             return
-        self.last_line = self.clock()
+        with self.lock:
+            self.last_line = self.clock()
+            if self.latest is not None:  # the next generation starts from 0 episodes
+                self.latest = GenerationProgress(r["generation"] + 1, "population", 0,
+                                                self.run.strategy.episodes_in_generation(), 0, r["frames"])
+            if self.progress is None:
+                self.console.print(record_line(r, self.run.config.frames))
         if self.progress is not None:
             self.info = f"{r['fps']:,.0f} f/s  best {r['train_best']:.0f}  elite {r['elite_score']:.1f}"
             c = self.run.config
@@ -155,10 +189,10 @@ class TrainDisplay:
             self.progress.update(self.task, completed=1000 * self.pace.fraction(r["frames"], g), info=self.info,
                                  label=label, eta=clock_text(0.0 if over else eta))
             self.progress.refresh()
-        else:
-            self.console.print(record_line(r, self.run.config.frames))
 
     def __exit__(self, *exc):
+        if self._ticking is not None:
+            self._ticking.set()
         if self.progress is not None:
             self.progress.stop()
         return False
