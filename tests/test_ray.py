@@ -276,7 +276,7 @@ def test_cli_train_and_resume_take_ray(shared, cluster, tmp_path, noise_cache, m
     list(run_mod.train(run_mod.start(local, TINY, OPTIONS, cache_dir=noise_cache)))
     seen = []
 
-    def make(setup, workers, table=None, ray_address=None):
+    def make(setup, workers, table=None, ray_address=None, stop=None):
         seen.append(ray_address)
         return _Borrowed(shared)
 
