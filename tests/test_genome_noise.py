@@ -7,13 +7,15 @@ import shutil
 
 import numpy as np
 import pytest
+import xxhash
 
-from deepga_cli.errors import NoiseTableError, NoiseTableMismatchError
+from deepga_cli.errors import NoiseTableDamagedError, NoiseTableError, NoiseTableMismatchError
 from deepga_cli.genome import noise as noise_mod
+from deepga_cli.genome import noise_digests
 from deepga_cli.genome.noise import NoiseIdentity, NoiseSpec, NoiseTable, generate, open_for
 
 PREFIX = NoiseSpec(length=1 << 23)
-# shared/reference/published_genomes.md, "Noise table": float32 values of RandomState(123).randn.
+# docs/published-genomes.md, "Noise table": float32 values of RandomState(123).randn.
 PUBLISHED_HEAD = ["-1.0856307", "0.99734545", "0.2829785", "-1.5062947", "-0.5786002"]
 PUBLISHED_FAR = {123456789: "-0.11581763", 157822315: "-1.2947712", 249999999: "2.3304408"}
 # SHA-256 of the 2^23 prefix (little-endian float32), also in formats/vectors/vectors.json.
@@ -67,8 +69,12 @@ def test_shorter_table_is_a_prefix_of_a_longer_one(table):
 def test_building_in_odd_chunks_gives_the_same_stream(tmp_path, monkeypatch, table):
     # randn caches the second value of each Box-Muller pair; odd chunk sizes cross a pair.
     monkeypatch.setattr(noise_mod, "CHUNK", 1001)
+    monkeypatch.setattr(noise_mod, "BLOCK_BYTES", 4096)  # blocks that chunks cross at odd places too
     t = NoiseTable.open(NoiseSpec(length=50_000), cache_dir=tmp_path)
     assert np.array_equal(t.data.view(np.uint32), table.data[:50_000].view(np.uint32))
+    digests = json.loads(t.path.with_suffix(".json").read_text())["block_digests"]
+    assert b"".join(map(bytes.fromhex, digests)) == noise_mod.block_digests(table.data[:50_000], 4096)
+    assert len(digests) == 49 and t.blocks_verified == (49, 49)
 
 
 def test_identity_and_sha256_are_stable(table, tmp_path_factory):
@@ -82,10 +88,14 @@ def test_identity_and_sha256_are_stable(table, tmp_path_factory):
     assert not table.data.flags.writeable
 
 
-def test_identity_file_records_identity_and_probes(small):
+def test_identity_file_records_identity_probes_and_block_digests(small):
     meta = json.loads(small.with_suffix(".json").read_text())
-    assert set(meta) == {"generator", "seed", "length", "sha256", "probe_sha256"}
-    assert meta["length"] == SMALL
+    assert set(meta) == {"generator", "seed", "length", "sha256", "probe_sha256", "block_hash", "block_bytes",
+                         "block_digests"}
+    assert meta["length"] == SMALL and meta["block_hash"] == "xxh3_128" and meta["block_bytes"] == 1 << 20
+    raw = small.read_bytes()
+    assert meta["block_digests"] == [xxhash.xxh3_128_hexdigest(raw[i : i + (1 << 20)]) for i in range(0, len(raw), 1 << 20)]
+    assert len(meta["block_digests"]) == 2  # 1.2 MB: one full block and a partial one
 
 
 def test_truncated_cache_file_is_refused(small):
@@ -95,11 +105,12 @@ def test_truncated_cache_file_is_refused(small):
         NoiseTable.open_file(small)
 
 
-def test_byte_altered_inside_a_probe_block_is_refused(small):
-    offset = noise_mod._probe_offsets(SMALL * 4)[5] + 100
+def test_byte_altered_inside_a_probe_block_is_refused_when_read(small):
+    offset = noise_digests.probe_offsets(SMALL * 4)[5] + 100
     _flip(small, offset)
-    with pytest.raises(NoiseTableError, match="fails its probe hash"):
-        NoiseTable.open_file(small)
+    t = NoiseTable.open_file(small)
+    with pytest.raises(NoiseTableDamagedError, match=r"bytes 0 to 1,048,576 \(block 0 of 2\) do not match the digest"):
+        t.window(offset // 4, 1)
 
 
 def test_missing_identity_file_is_refused(small):
@@ -134,14 +145,14 @@ def test_genome_naming_another_table_is_refused(small, table):
 
 
 def test_missing_table_is_not_built_when_told_not_to(tmp_path):
-    with pytest.raises(NoiseTableError, match="is not built; build it with `deepga noise build`"):
+    with pytest.raises(NoiseTableError, match="is not built; build it with `deepga noise build --seed 123 --length 1000 --cache-dir "):
         NoiseTable.open(NoiseSpec(length=1000), cache_dir=tmp_path, build_missing=False)
 
 
 def test_verify_detects_a_byte_flip_outside_the_probes(small):
-    probes = noise_mod._probe_offsets(SMALL * 4)
-    offset = probes[10] + noise_mod.PROBE_BYTES + 7
-    assert all(not (p <= offset < p + noise_mod.PROBE_BYTES) for p in probes)
+    probes = noise_digests.probe_offsets(SMALL * 4)
+    offset = probes[10] + noise_digests.PROBE_BYTES + 7
+    assert all(not (p <= offset < p + noise_digests.PROBE_BYTES) for p in probes)
     _flip(small, offset)
     t = NoiseTable.open_file(small)  # the cheap checks pass ...
     with pytest.raises(NoiseTableError, match=r"SHA-256 is [0-9a-f]{16}\.\.\. but its identity says"):

@@ -1,7 +1,7 @@
 """`deepga import`: turn a genome the paper's authors published (a JSON seed list) into a `.dga`.
 
 Such et al. 2018 released evolved genomes as ``[i0, [offset, power], ...]``
-(``shared/reference/published_genomes.md``). The file written records the
+(``docs/published-genomes.md``). The file written records the
 paper's noise table, the 4M-parameter "large" Atari net for the game's
 minimal action set and the "paper-2018" preprocessing profile, so that
 `deepga info`, `decode` and `eval` treat it like any genome deepga evolved.
@@ -14,7 +14,7 @@ from pathlib import Path
 import click
 
 from deepga_cli import __version__
-from deepga_cli.cli.common import build_progress, console, print_json
+from deepga_cli.cli.common import build_progress, console, plural, print_json
 from deepga_cli.envs import env_info, resolve_env
 from deepga_cli.genome import dga, published
 from deepga_cli.genome.genome import sigma_runs
@@ -55,7 +55,7 @@ def import_cmd(seeds, env_name, output, noise_length, cache_dir, as_json):
         print_json(summary)
         return
     runs = ", ".join(f"{c} x {s:g}" for c, s in summary["sigmas"]) or "none"
-    con.print(f"imported {seeds}: init {genome.init:,}, {len(genome)} mutations (sigma {runs})")
+    con.print(f"imported {seeds}: init {genome.init:,}, {plural(len(genome), 'mutation')} (sigma {runs})")
     con.print(f"  network {arch.name}, {arch.n_params:,} parameters for {info.n_outputs} actions of {spec.id}"
               f" (profile {published.PROFILE}); noise {table.identity.short()}")
     con.print(f"wrote {output} ({len(data):,} bytes); play it with `deepga eval {output}`")

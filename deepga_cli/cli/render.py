@@ -44,6 +44,13 @@ def clock_text(seconds: float | None) -> str:
     return (f"{d}d " if d else "") + f"{h}:{m:02d}:{s:02d}"
 
 
+def elite_basis(c) -> str:
+    """What an elite's score is the mean of: its re-evaluation episodes, or (with none) its training episodes."""
+    if c.elite_episodes:
+        return "mean of its re-evaluation episodes"
+    return "its training episode's score" if c.episodes == 1 else "mean of its training episodes"
+
+
 class Pace:
     """How far a run is and when it ends, from its own average rate since `start`.
 
@@ -207,5 +214,5 @@ class TrainDisplay:
             return
         self.out.print(
             f"done: {s.generation} generations, {self.run.frames_total:,} game frames, {self.run.wall_s:.0f} s; "
-            f"best elite {s.best_score:.1f} (generation {s.best_generation}, mean of its re-evaluation episodes)")
+            f"best elite {s.best_score:.1f} (generation {s.best_generation}, {elite_basis(self.run.config)})")
         self.out.print(f"  {folder / 'best.dga'}  (current elite: {folder / 'elite.dga'}, log: {folder / 'log.jsonl'})")

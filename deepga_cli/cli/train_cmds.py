@@ -8,10 +8,11 @@ from pathlib import Path
 
 import click
 
-from deepga_cli.cli.common import build_progress, console
+from deepga_cli.cli.common import build_progress, console, plural
 from deepga_cli.cli.render import TrainDisplay
+from deepga_cli.cli.run_setup import LOG_KINDS, config_from_file, show_dry_run, undo_failed_start
 from deepga_cli.cli.stopping import StopOnSignal
-from deepga_cli.engine.config import ALGORITHMS, SEED_MODES, RunOptions
+from deepga_cli.engine.config import ALGORITHMS, SEED_MODES, RunOptions, TrainConfig
 from deepga_cli.engine.presets import PRESETS, TEST_EPISODES
 from deepga_cli.envs import FAMILIES
 from deepga_cli.errors import CheckpointWriteError
@@ -91,7 +92,27 @@ def _options(f):
     ]
     for o in reversed(opts):
         f = o(f)
+    for p in f.__click_params__:  # each config option's help ends with the paper's value and the presets changing it
+        if p.name in TrainConfig.__dataclass_fields__ and p.name not in ("env", "profile"):
+            p.help = f"{p.help} {paper_default(p.name)}"
     return f
+
+
+def paper_default(field: str) -> str:
+    """'[paper: 1,000; quickstart 24, hard-maze 100]': the field's value in the paper's Atari set-up (SI Table 2,
+    preset atari) and in each preset that changes it; '[default: 0]' where no preset does."""
+    def show(v):
+        if v in (None, ()):
+            return "none"
+        if field == "sigma_schedule":
+            return ",".join(f"{g}:{x:g}" for g, x in v)
+        return f"{v:,}" if isinstance(v, int) and not isinstance(v, bool) else str(v)
+
+    paper = getattr(TrainConfig(), field)
+    others = [f"{name} {show(getattr(c, field))}" for name, c in sorted(PRESETS.items()) if getattr(c, field) != paper]
+    if not others:
+        return f"[default: {show(paper)}]"
+    return f"[paper: {show(paper)}; {', '.join(others)}]"
 
 
 def _speed_options(f):
@@ -99,7 +120,8 @@ def _speed_options(f):
                      help="Evaluation processes (0: one per CPU; 1: in this process).")(f)
     f = click.option("--slots", type=click.IntRange(1, 1024), default=16, show_default=True,
                      help="Episodes each worker plays at once.")(f)
-    f = click.option("--device", type=click.Choice(["cpu", "cuda"]), default="cpu", show_default=True)(f)
+    f = click.option("--device", type=click.Choice(["cpu", "cuda"]), default="cpu", show_default=True,
+                     help="Where the forward passes run; environments always run on the CPU.")(f)
     f = click.option("--ray", "ray_address", default=None, metavar="ADDRESS",
                      help="Evaluate on the Ray cluster at ADDRESS ('auto' or HOST:PORT; pip install 'deepga[ray]');"
                           " --workers then counts actors, 0 = one per cluster CPU.")(f)
@@ -112,15 +134,26 @@ def _speed_options(f):
     return f
 
 
+def _log_option(f):
+    return click.option("--log", "log_kinds", multiple=True, type=click.Choice(LOG_KINDS),
+                        help="Also log each generation to log.csv, tensorboard/ or W&B (repeat to combine;"
+                             " pip install 'deepga[tensorboard]' / 'deepga[wandb]'); step = game frames.")(f)
+
+
 @click.command("train")
 @_options
 @_speed_options
-@click.option("--out", type=click.Path(file_okay=False, path_type=Path), default=None,
+@_log_option
+@click.option("-o", "--output", "--out", "out", type=click.Path(file_okay=False, path_type=Path), default=None,
               help="Run folder [default: runs/ENV-ALGO-seedSEED].")
+@click.option("--config", "config_file", type=click.Path(exists=True, dir_okay=False, path_type=Path), default=None,
+              help="Start from this config: a run's config.json (or a JSON of config fields); options given override it.")
+@click.option("--dry-run", is_flag=True, help="Print the resolved config and the budget's estimated time, then exit.")
 @click.option("--force", is_flag=True, help="Overwrite an existing run in --out.")
 @click.option("--test-episodes", type=click.IntRange(0), default=None,
               help="Test episodes to score best.dga with at the end [default: from the preset; quickstart 8].")
-def train_cmd(preset, workers, slots, device, ray_address, quiet, cache_dir, checkpoint_every, out, force,
+def train_cmd(preset, workers, slots, device, ray_address, quiet, cache_dir, checkpoint_every, log_kinds, out,
+              config_file, dry_run, force,
               test_episodes, **values):
     """Train with the GA (or random search) until the frame budget is spent.
 
@@ -131,16 +164,21 @@ def train_cmd(preset, workers, slots, device, ray_address, quiet, cache_dir, che
     """
     from deepga_cli.engine import run as run_mod  # here, not at the top: torch loads in seconds, --help in none
 
-    base = PRESETS[preset]
+    base = PRESETS[preset] if config_file is None else config_from_file(config_file, PRESETS[preset])
     changes = {k: v for k, v in values.items() if v is not None and (k != "sigma_schedule" or v)}
+    if "population" in changes and "elite_candidates" not in changes:  # the preset's C follows a smaller N
+        changes["elite_candidates"] = min(base.elite_candidates, changes["population"])
     config = base.replace(**changes)
     out = out or Path("runs") / f"{config.env.replace('/', '_')}-{config.algo}-seed{config.seed}"
     con = console(quiet)
     options = RunOptions(workers=workers, slots=slots, device=device, ray=ray_address)
+    if dry_run:
+        return show_dry_run(config, options, out, cache_dir, con)
     n = TEST_EPISODES.get(preset, 0) if test_episodes is None else test_episodes
-    run = run_mod.start(out, config, options, force=force, cache_dir=cache_dir, progress=build_progress(con),
-                        test_episodes=n)
-    _drive(run, con, quiet, checkpoint_every)
+    with undo_failed_start(out, force):  # nothing to resume before the first checkpoint: a retry needs no --force
+        run = run_mod.start(out, config, options, force=force, cache_dir=cache_dir, progress=build_progress(con),
+                            test_episodes=n)
+        _drive(run, con, quiet, checkpoint_every, log_kinds)
     if n and run.strategy.best is not None:
         _test(run, n, console())
 
@@ -150,10 +188,11 @@ def train_cmd(preset, workers, slots, device, ray_address, quiet, cache_dir, che
 @click.option("--frames", type=Frames(), default=None, help="New budget in game frames.")
 @click.option("--generations", type=click.IntRange(1), default=None, help="New generation limit.")
 @_speed_options
+@_log_option
 @click.option("--test-episodes", type=click.IntRange(0), default=None,
               help="Test episodes to score best.dga with at the end [default: as the run was started].")
 def resume_cmd(run_folder, frames, generations, workers, slots, device, ray_address, quiet, cache_dir,
-               checkpoint_every, test_episodes):
+               checkpoint_every, log_kinds, test_episodes):
     """Continue RUN_FOLDER from its last checkpoint, episode by episode (optionally with a new budget)."""
     from deepga_cli.engine import run as run_mod
 
@@ -172,7 +211,7 @@ def resume_cmd(run_folder, frames, generations, workers, slots, device, ray_addr
     done = len(run.partial.results) if run.partial is not None else 0
     con.print(f"resuming generation {run.strategy.generation + 1:,}: {done:,} of"
               f" {run.strategy.episodes_in_generation():,} episodes done")
-    _drive(run, con, quiet, checkpoint_every)
+    _drive(run, con, quiet, checkpoint_every, log_kinds)
     if n and run.strategy.best is not None:
         _test(run, n, console())
 
@@ -183,7 +222,7 @@ def _test(run, episodes: int, con) -> None:
 
     best = dga.read_genome(run.folder / "best.dga")
     cap = test_max_frames(run.env_spec)
-    con.print(f"testing best.dga on {episodes} episodes ({START_PROTOCOL[run.env_spec.family]}, cap {cap:,} frames) ...")
+    con.print(f"testing best.dga on {plural(episodes, 'episode')} ({START_PROTOCOL[run.env_spec.family]}, cap {cap:,} frames) ...")
     s = evaluate(best, run.table, episodes, seed=0, max_frames=cap, workers=run.options.workers, slots=run.options.slots,
                  device=run.options.device).summary()
     s["genome"] = "best.dga"
@@ -193,18 +232,20 @@ def _test(run, episodes: int, con) -> None:
         raise CheckpointWriteError(f"cannot write {run.folder / 'test.json'}: {e.strerror or e};"
                                    " the run itself is complete; free space and rerun the test with deepga eval") from None
     con.print(f"[bold]best elite test score[/]: mean {s['mean']:.1f}, median {s['median']:.1f}, "
-              f"min {s['min']:.0f}, max {s['max']:.0f} over {s['episodes']} episodes"
+              f"min {s['min']:.0f}, max {s['max']:.0f} over {plural(s['episodes'], 'episode')}"
               f" (full protocol: deepga eval {run.folder / 'best.dga'} --episodes 200)")
 
 
-def _drive(run, con, quiet: bool, checkpoint_every: float) -> None:
+def _drive(run, con, quiet: bool, checkpoint_every: float = 60.0, log_kinds=()) -> None:
     """Train with progress until the budget is spent or a signal stops the run (then exit 130 / 143)."""
     from deepga_cli.engine import run as run_mod
+    from deepga_cli.engine.loggers import for_run
 
     display = TrainDisplay(con, run, quiet)
-    with StopOnSignal() as stop, display:
+    with StopOnSignal() as stop, for_run(log_kinds, run) as loggers, display:
         for record in run_mod.train(run, progress=display.episode, stop=stop.event, checkpoint_every=checkpoint_every):
             display.update(record)
+            loggers.log(record)
     if run.stopped is not None:
         p = run.stopped
         click.echo(f"stopped in generation {p.generation:,} after {p.episodes_done:,} of {p.episodes_total:,} episodes;"

@@ -10,7 +10,7 @@ an episode never changes its outcome. `stop` (a `threading.Event`) ends the
 iteration early: the episodes not yet reported are abandoned, and the
 evaluator plays nothing more until `close`.
 
-Only seeds cross process boundaries (`wire`): workers rebuild weights from
+Only seeds cross process boundaries (`wire`; docs/design.md, invariant 3): workers rebuild weights from
 the shared memory-mapped noise table. Workers pull small chunks of episodes
 from one queue, so a slow worker never holds up the others. A worker never
 outlives its driver: it ignores Ctrl-C (the driver decides when to stop), and
@@ -202,7 +202,8 @@ def _worker_main(wid: int, ppid: int, setup: WorkerSetup, ctrl, tasks_q, results
             results_q.put(("done", wid))
         runner.close()
     except BaseException as e:  # report, don't hang the driver
-        results_q.put(("error", wid, f"{type(e).__name__}: {e}", traceback.format_exc()))
+        typed = e if isinstance(e, DeepgaError) else None  # a deliberate error (a damaged table) travels as itself
+        results_q.put(("error", wid, f"{type(e).__name__}: {e}", traceback.format_exc(), typed))
 
 
 class ProcessEvaluator(Evaluator):
@@ -259,6 +260,8 @@ class ProcessEvaluator(Evaluator):
                     ) from None
                 continue
             if msg[0] == "error":
+                if msg[4] is not None:
+                    raise msg[4]
                 raise EvaluatorError(f"evaluation worker {msg[1]} failed: {msg[2]}\n{msg[3]}")
             return msg
 

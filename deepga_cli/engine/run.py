@@ -35,6 +35,7 @@ from deepga_cli.engine.evaluator import WorkerSetup, make_evaluator
 from deepga_cli.engine.generation import Partial, play_generation
 from deepga_cli.engine.records import GenerationRecord
 from deepga_cli.engine.state import from_checkpoint, to_checkpoint
+from deepga_cli.engine.provenance import describe
 from deepga_cli.engine.strategies import STRATEGIES, Strategy
 from deepga_cli.engine.worker import check_device
 from deepga_cli.envs import env_info, resolve_env
@@ -166,6 +167,7 @@ def _write_config(run: Run) -> None:
         "n_params": run.arch.n_params,
         "noise": run.table.identity.to_json(),
         "test_episodes": run.test_episodes,
+        "provenance": describe(),  # the command line, versions and platform of the latest start or resume
     }
     write_atomic(run.folder / "config.json", json.dumps(doc, indent=2, sort_keys=True).encode())
 
