@@ -329,21 +329,26 @@ def train(run: Run, progress=None, stop=None, checkpoint_every: float = CHECKPOI
         return
     if run.boundary is None:
         run.boundary = _snapshot(run)
-    if not (run.folder / "checkpoint.dga").exists():  # a run stopped or killed in generation 1 keeps its statistics
-        checkpoint_partial(run, run.wall_s)
+
+    def first_checkpoint():  # a run stopped or killed in generation 1 keeps its statistics and its episodes
+        if not (run.folder / "checkpoint.dga").exists():
+            checkpoint_partial(run, run.wall_s)
+
     evaluator = None
     try:
         while budget_left(run):
             if run.partial is None or run.partial.generation != run.strategy.generation + 1:
                 run.partial = Partial(run.strategy.generation + 1)
             if stop is not None and stop.is_set():
+                first_checkpoint()
                 run.stopped = StopPoint(run.partial.generation, len(run.partial.results),
                                         run.strategy.episodes_in_generation())
                 return
-            if evaluator is None:
+            if evaluator is None:  # (a start that fails here leaves no checkpoint: nothing to resume yet)
                 evaluator = make_evaluator(setup, run.options.workers, run.table, run.options.ray, stop=stop)
                 if stop is not None and stop.is_set():
                     continue  # stopped while the workers started: the check above ends the run
+                first_checkpoint()
             t0 = time.perf_counter()
             last = clock()
 

@@ -1,6 +1,6 @@
 """What crosses a process (or Ray) boundary: the wire format both parallel evaluators share.
 
-Only seeds travel (DESIGN.md invariant 3). Per generation the parents go
+Only seeds travel (docs/design.md, invariant 3). Per generation the parents go
 once to each worker as seed lists; then every episode travels as one item
 ``(key, genome code, reset seed)``, where the genome code is
 
