@@ -35,7 +35,7 @@ and its actions (the slot contract) and a policy's actions only on its own
 weights and observations, so the runner sums each episode's observations in
 step order inside the episode, and the episodes' sums are added here in
 policy order. The result is therefore the same bytes for any `n_slots` and
-any number of workers (tests/test_envs_mujoco.py checks it).
+any number of workers (tests/test_envs_gym.py checks it).
 """
 
 from __future__ import annotations

@@ -113,10 +113,10 @@ def check_target(path) -> Path:
 
 def frames_per_second(spec: EnvSpec, slots) -> float:
     """Real-time video rate: the slots' Gymnasium-style ``metadata["render_fps"]``, else Atari's 60 Hz / frame skip."""
-    fps = (getattr(slots, "metadata", None) or {}).get("render_fps")
+    fps = slots.metadata.get("render_fps")
     if fps:
         return float(fps)
-    profile = getattr(slots, "profile", None)
+    profile = getattr(slots, "profile", None)  # Atari "deepga-v1" slots; the paper-2018 ones do not render
     if spec.family == "atari" and getattr(profile, "frame_skip", 0):
         return ATARI_HZ / profile.frame_skip
     raise RecordError(f"env {spec.id!r} does not say its frame rate (no metadata['render_fps']); it cannot be recorded")
@@ -245,8 +245,8 @@ def record_episode(net: Net, spec: EnvSpec, path, seed: int = 0, max_frames: int
         evaluator = InlineEvaluator(setup, on_step=lambda slots: writer.append(render(0)))  # the one episode runner
         try:
             slots = evaluator.runner.slots
-            render = getattr(slots, "render", None)
-            if render is None:
+            render = slots.render
+            if not slots.renders:
                 raise RecordError(f"env {spec.id!r} (profile {spec.profile!r}) cannot be recorded: its slots"
                                   f" ({type(slots).__name__}) have no render(slot); evaluate without --record")
             fps = frames_per_second(spec, slots)
