@@ -168,10 +168,13 @@ def _wait_for(path: Path, before: int = 0, timeout=120.0):
         time.sleep(0.05)
 
 
+LONG = 12  # generations of the signal tests' runs: long enough that a signal lands inside one on a fast machine
+
+
 @pytest.fixture(scope="module")
 def ga_straight(tmp_path_factory, noise_cache):
     folder = tmp_path_factory.mktemp("ga") / "run"
-    straight_run(folder, GA, noise_cache)
+    straight_run(folder, GA.replace(generations=LONG), noise_cache)
     return folder
 
 
@@ -181,12 +184,12 @@ def test_signal_stops_with_one_line_and_its_exit_code_then_resume_is_identical(s
     straight = ga_straight
     folder = tmp_path / "sig"
     rng = random.Random(sig)
-    proc = subprocess.Popen(_train_args(folder, 2, ["--checkpoint-every", "0.2"]), env=_env(noise_cache),
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    proc = subprocess.Popen(_train_args(folder, 2, ["--checkpoint-every", "0.2", "--generations", str(LONG)]),
+                            env=_env(noise_cache), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     stops, before = 0, 0
     while True:
         _wait_for(folder / "checkpoint.dga", before)
-        time.sleep(rng.uniform(0.0, 1.5))
+        time.sleep(rng.uniform(0.0, 0.6))
         if proc.poll() is not None:
             break
         t0 = time.monotonic()
