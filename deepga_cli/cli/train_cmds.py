@@ -135,7 +135,17 @@ def _speed_options(f):
     f = click.option("--checkpoint-every", type=click.FloatRange(min=0, min_open=True), default=60.0,
                      show_default=True, metavar="SECONDS",
                      help="Also checkpoint the episodes finished so far this often inside a generation.")(f)
+    f = click.option("--recalibrate", is_flag=True, expose_value=False, callback=_recalibrate,
+                     help="Measure again how many individuals a CPU worker keeps in play on this machine"
+                          " (calibration.json in $DEEPGA_CACHE_DIR or ~/.cache/deepga; speed only, never results).")(f)
     return f
+
+
+def _recalibrate(ctx, param, value) -> None:
+    if value:
+        from deepga_cli.policies import calibrate  # here: it loads torch
+
+        calibrate.forget()
 
 
 def _log_option(f):
