@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import sys
 from pathlib import Path
 
 import click
@@ -10,6 +11,7 @@ import click
 from deepga_cli.cli.common import build_progress, console, plural
 from deepga_cli.cli.render import TrainDisplay
 from deepga_cli.cli.run_setup import LOG_KINDS, config_from_file, show_dry_run, undo_failed_start
+from deepga_cli.cli.stopping import StopOnSignal
 from deepga_cli.engine.config import ALGORITHMS, SEED_MODES, RunOptions, TrainConfig
 from deepga_cli.engine.presets import PRESETS, TEST_EPISODES
 from deepga_cli.envs import FAMILIES
@@ -130,6 +132,9 @@ def _speed_options(f):
     f = click.option("--quiet", is_flag=True, help="Print only the final summary.")(f)
     f = click.option("--cache-dir", type=click.Path(file_okay=False, path_type=Path), envvar="DEEPGA_CACHE_DIR",
                      default=None, show_envvar=True, help="Cache folder for noise tables.")(f)
+    f = click.option("--checkpoint-every", type=click.FloatRange(min=0, min_open=True), default=60.0,
+                     show_default=True, metavar="SECONDS",
+                     help="Also checkpoint the episodes finished so far this often inside a generation.")(f)
     f = click.option("--recalibrate", is_flag=True, expose_value=False, callback=_recalibrate,
                      help="Measure again how many individuals a CPU worker keeps in play on this machine"
                           " (calibration.json in $DEEPGA_CACHE_DIR or ~/.cache/deepga; speed only, never results).")(f)
@@ -161,12 +166,15 @@ def _log_option(f):
 @click.option("--force", is_flag=True, help="Overwrite an existing run in --out.")
 @click.option("--test-episodes", type=click.IntRange(0), default=None,
               help="Test episodes to score best.dga with at the end [default: from the preset; quickstart 8].")
-def train_cmd(preset, workers, slots, device, ray_address, quiet, cache_dir, log_kinds, out, config_file, dry_run, force,
+def train_cmd(preset, workers, slots, device, ray_address, quiet, cache_dir, checkpoint_every, log_kinds, out,
+              config_file, dry_run, force,
               test_episodes, **values):
     """Train with the GA (or random search) until the frame budget is spent.
 
     Writes a run folder: config.json, log.jsonl, elite.dga, best.dga and
-    checkpoint.dga (every generation, atomically); `deepga resume` continues it.
+    checkpoint.dga (every generation and every --checkpoint-every seconds,
+    atomically). Ctrl-C or SIGTERM stops it cleanly (exit 130 / 143);
+    `deepga resume` continues it from the episode where it stopped.
     """
     from deepga_cli.engine import run as run_mod  # here, not at the top: torch loads in seconds, --help in none
 
@@ -187,10 +195,11 @@ def train_cmd(preset, workers, slots, device, ray_address, quiet, cache_dir, log
     options = RunOptions(workers=workers, slots=slots, device=device, ray=ray_address)
     if dry_run:
         return show_dry_run(config, options, out, cache_dir, con)
-    with undo_failed_start(out, force):  # nothing to resume before the first checkpoint: a retry needs no --force
-        run = run_mod.start(out, config, options, force=force, cache_dir=cache_dir, progress=build_progress(con))
-        _drive(run, con, quiet, log_kinds)
     n = TEST_EPISODES.get(preset, 0) if test_episodes is None else test_episodes
+    with undo_failed_start(out, force):  # nothing to resume before the first checkpoint: a retry needs no --force
+        run = run_mod.start(out, config, options, force=force, cache_dir=cache_dir, progress=build_progress(con),
+                            test_episodes=n)
+        _drive(run, con, quiet, checkpoint_every, log_kinds)
     if n and run.strategy.best is not None:
         _test(run, n, console())
 
@@ -201,14 +210,31 @@ def train_cmd(preset, workers, slots, device, ray_address, quiet, cache_dir, log
 @click.option("--generations", type=click.IntRange(1), default=None, help="New generation limit.")
 @_speed_options
 @_log_option
-def resume_cmd(run_folder, frames, generations, workers, slots, device, ray_address, quiet, cache_dir, log_kinds):
-    """Continue RUN_FOLDER from its last checkpoint (optionally with a new budget)."""
+@click.option("--test-episodes", type=click.IntRange(0), default=None,
+              help="Test episodes to score best.dga with at the end [default: as the run was started].")
+def resume_cmd(run_folder, frames, generations, workers, slots, device, ray_address, quiet, cache_dir,
+               checkpoint_every, log_kinds, test_episodes):
+    """Continue RUN_FOLDER from its last checkpoint, episode by episode (optionally with a new budget)."""
     from deepga_cli.engine import run as run_mod
 
     con = console(quiet)
     options = RunOptions(workers=workers, slots=slots, device=device, ray=ray_address)
     run = run_mod.resume(run_folder, frames, generations, options, cache_dir=cache_dir, progress=build_progress(con))
-    _drive(run, con, quiet, log_kinds)
+    n = run.test_episodes if test_episodes is None else test_episodes
+    tested = (run.folder / "test.json").exists()
+    if not run_mod.budget_left(run):
+        if n and not tested and run.strategy.best is not None:
+            _test(run, n, console())
+            return
+        console().print(f"nothing to do: {run.folder} finished after {run.strategy.generation:,} generations and"
+                        f" {run.frames_total:,} game frames; raise its budget with --frames or --generations")
+        return
+    done = len(run.partial.results) if run.partial is not None else 0
+    con.print(f"resuming generation {run.strategy.generation + 1:,}: {done:,} of"
+              f" {run.strategy.episodes_in_generation():,} episodes done")
+    _drive(run, con, quiet, checkpoint_every, log_kinds)
+    if n and run.strategy.best is not None:
+        _test(run, n, console())
 
 
 def _test(run, episodes: int, con) -> None:
@@ -231,15 +257,21 @@ def _test(run, episodes: int, con) -> None:
               f" (full protocol: deepga eval {run.folder / 'best.dga'} --episodes 200)")
 
 
-def _drive(run, con, quiet: bool, log_kinds=()) -> None:
+def _drive(run, con, quiet: bool, checkpoint_every: float = 60.0, log_kinds=()) -> None:
+    """Train with progress until the budget is spent or a signal stops the run (then exit 130 / 143)."""
     from deepga_cli.engine import run as run_mod
     from deepga_cli.engine.loggers import for_run
 
     display = TrainDisplay(con, run, quiet)
-    with for_run(log_kinds, run) as loggers, display:
-        for record in run_mod.train(run):
+    with StopOnSignal() as stop, for_run(log_kinds, run) as loggers, display:
+        for record in run_mod.train(run, progress=display.episode, stop=stop.event, checkpoint_every=checkpoint_every):
             display.update(record)
             loggers.log(record)
+    if run.stopped is not None:
+        p = run.stopped
+        click.echo(f"stopped in generation {p.generation:,} after {p.episodes_done:,} of {p.episodes_total:,} episodes;"
+                   f" continue with: deepga resume {run.folder}", err=True)
+        sys.exit(stop.exit_code)
     display.summary()
 
 

@@ -32,6 +32,8 @@ class LoggerError(DeepgaError):
 
 def as_dict(record) -> dict:
     """A generation record as a dict (the engine's record may be a dataclass or a dict)."""
+    if hasattr(record, "to_json"):  # engine.records.GenerationRecord: its log line's fields
+        return record.to_json()
     if dataclasses.is_dataclass(record) and not isinstance(record, type):
         return dataclasses.asdict(record)
     return dict(record)
