@@ -75,3 +75,17 @@ def test_eval_of_an_npz_export_says_what_to_do(tmp_path, noise_cache):
     out = tmp_path / "w.npz"
     assert _invoke("decode", VECTORS / "genome-mlp-init.dga", "-o", out, "--cache-dir", noise_cache).exit_code == 0
     assert_one_error_line(_invoke("eval", out), "not a .npz export", "deepga decode", "w.h5")
+
+
+def test_one_generation_and_one_worker_are_singular(tmp_path, noise_cache):
+    base = ["--preset", "hard-maze", "--generations", "1", "--population", "4", "--truncation", "2", "--workers", "1",
+            "--slots", "1", "--cache-dir", noise_cache]
+    r = _invoke("train", *base, "--out", tmp_path / "run")
+    assert r.exit_code == 0 and "done: 1 generation," in r.output, r.output
+    r = _invoke("train", *base, "--out", tmp_path / "dry", "--dry-run")
+    assert r.exit_code == 0 and "with 1 worker x 1 slot" in r.output and "(s)" not in r.output, r.output
+
+
+def test_info_of_an_empty_population_claims_no_compression():
+    r = _invoke("info", VECTORS / "population-empty.dga")
+    assert r.exit_code == 0 and "0 members" in r.output and "compression" not in r.output, r.output

@@ -98,7 +98,8 @@ def info_cmd(genome, as_json):
         con.print("  obs norm    per-dimension mean and std stored")
     for k, v in sorted(s["meta"].items()):
         con.print(f"  {_text(k):<11} {_text(v)}")
-    con.print(f"  compression {s['compression_ratio']:,.0f}x against float32 weights")
+    if s["compression_ratio"]:  # an empty population has no weights to compare with
+        con.print(f"  compression {s['compression_ratio']:,.0f}x against float32 weights")
 
 
 def _text(value) -> str:

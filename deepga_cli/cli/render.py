@@ -19,6 +19,7 @@ import time
 from rich.console import Console
 from rich.progress import BarColumn, Progress, TextColumn
 
+from deepga_cli.cli.common import plural
 from deepga_cli.engine.generation import GenerationProgress
 
 PLAIN_EVERY_S = 30.0  # off a terminal: a progress line at least this often during a long generation
@@ -213,6 +214,6 @@ class TrainDisplay:
             self.out.print(f"nothing to do: the budget of {self.run.config.frames:,} frames is already spent")
             return
         self.out.print(
-            f"done: {s.generation} generations, {self.run.frames_total:,} game frames, {self.run.wall_s:.0f} s; "
+            f"done: {plural(s.generation, 'generation')}, {self.run.frames_total:,} game frames, {self.run.wall_s:.0f} s; "
             f"best elite {s.best_score:.1f} (generation {s.best_generation}, {elite_basis(self.run.config)})")
         self.out.print(f"  {folder / 'best.dga'}  (current elite: {folder / 'elite.dga'}, log: {folder / 'log.jsonl'})")

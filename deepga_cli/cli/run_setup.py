@@ -7,7 +7,7 @@ import shutil
 from contextlib import contextmanager
 from pathlib import Path
 
-from deepga_cli.cli.common import print_json
+from deepga_cli.cli.common import plural, print_json
 from deepga_cli.engine.config import TrainConfig
 from deepga_cli.engine.loggers import LOG_KINDS
 from deepga_cli.errors import ConfigError
@@ -73,9 +73,10 @@ def show_dry_run(config, options, out, cache_dir, con) -> None:
     e = estimate(config, options, cache_dir, build_progress(con))
     con.print(f"[bold]deepga train --dry-run[/]: would write {out}")
     print_json(e.config.to_json())
-    con.print(f"{e.env_id}: {e.arch} ({e.n_params:,} parameters); measured {e.episodes} episode"
-              f"{'s' * (e.episodes != 1)}, {e.frames:,} game frames in {e.seconds:.1f} s = {e.fps:,.0f} frames/s"
-              f" with {options.workers or 'all'} worker(s) x {options.slots} slots")
+    workers = "one worker per CPU" if not options.workers else plural(options.workers, "worker")
+    con.print(f"{e.env_id}: {e.arch} ({e.n_params:,} parameters); measured {plural(e.episodes, 'episode')},"
+              f" {e.frames:,} game frames in {e.seconds:.1f} s = {e.fps:,.0f} frames/s"
+              f" with {workers} x {plural(options.slots, 'slot')}")
     gens = e.budget_frames / max(e.frames_per_generation, 1)
     con.print(f"budget {e.budget_frames:,} game frames (~{gens:,.0f} generations of ~{e.frames_per_generation:,.0f}):"
               f" about {_duration(e.budget_seconds)} at that rate")

@@ -1,4 +1,4 @@
-"""`deepga train` and `deepga resume`: run the GA or random search, show progress, print the elite."""
+"""`deepga train` and `deepga resume`: run the GA, GA-NS or random search, show progress, print the elite."""
 
 from __future__ import annotations
 
@@ -169,7 +169,7 @@ def _log_option(f):
 def train_cmd(preset, workers, slots, device, ray_address, quiet, cache_dir, checkpoint_every, log_kinds, out,
               config_file, dry_run, force,
               test_episodes, **values):
-    """Train with the GA (or random search) until the frame budget is spent.
+    """Train with the GA, GA-NS or random search until the frame or generation budget is spent.
 
     Writes a run folder: config.json, log.jsonl, elite.dga, best.dga and
     checkpoint.dga (every generation and every --checkpoint-every seconds,
