@@ -284,8 +284,8 @@ class EpisodeRunner:
         self.cache.keep_only(parents)
 
     def input(self, obs: torch.Tensor) -> torch.Tensor:
-        """Observations as the network takes them: uint8 images as they are (the policy scales them after
-        gathering the first conv's patches, same bits), vectors as float32, normalised and clipped."""
+        """Observations as the network takes them: uint8 images as they are (the policy scales them
+        before gathering the first conv's patches, same bits), vectors as float32, normalised and clipped."""
         if obs.dtype == torch.uint8 and self.policy.takes_images:
             return obs.to(self.device)
         x = obs_to_input(obs, self.device)
