@@ -136,7 +136,7 @@ def test_info_json_of_a_population(run):
 def test_info_text(run, name):
     r = run("info", VECTORS / name)
     assert r.exit_code == 0, r.output
-    assert ".dga v1" in r.stdout and "compression" in r.stdout
+    assert ".dga v1" in r.stdout and ("compression" in r.stdout) == (name != "population-empty.dga")
 
 
 def test_info_of_a_derived_genome(run):

@@ -15,12 +15,15 @@ from __future__ import annotations
 
 import threading
 import time
+from typing import TYPE_CHECKING
 
 from rich.console import Console
 from rich.progress import BarColumn, Progress, TextColumn
 
 from deepga_cli.cli.common import plural
-from deepga_cli.engine.generation import GenerationProgress
+
+if TYPE_CHECKING:  # engine.generation loads torch; `deepga --help` must not (test_cli_genome)
+    from deepga_cli.engine.generation import GenerationProgress
 
 PLAIN_EVERY_S = 30.0  # off a terminal: a progress line at least this often during a long generation
 REFRESH_S = 0.1  # on a terminal: redraw at most this often (episodes may end thousands of times a second)
@@ -122,6 +125,8 @@ class TrainDisplay:
                                                info="", completed=1000 * self.pace.fraction(run.frames_total, g - 1))
             self.progress.refresh()
         elif not self.quiet:
+            from deepga_cli.engine.generation import GenerationProgress
+
             partial = getattr(run, "partial", None)
             done = len(partial.results) if partial is not None else 0
             self.latest = GenerationProgress(run.strategy.generation + 1, run.strategy.phase, done,
@@ -182,6 +187,8 @@ class TrainDisplay:
         with self.lock:
             self.last_line = self.clock()
             if self.latest is not None:  # the next generation starts from 0 episodes
+                from deepga_cli.engine.generation import GenerationProgress
+
                 self.latest = GenerationProgress(r["generation"] + 1, "population", 0,
                                                 self.run.strategy.episodes_in_generation(), 0, r["frames"])
             if self.progress is None:
