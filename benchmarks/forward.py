@@ -48,7 +48,7 @@ import torch.nn.functional as F
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # run from a checkout, installed or not
 from deepga_cli.policies import calibrate  # noqa: E402
 from deepga_cli.policies.registry import atari_large, nature_dqn  # noqa: E402
-from deepga_cli.policies.torch_net import BatchedPolicy, _conv, _plan, module_from_flat  # noqa: E402
+from deepga_cli.policies.torch_net import BatchedPolicy, conv_layer, _plan, module_from_flat  # noqa: E402
 
 
 def cpu_seconds(fn, seconds: float) -> float:
@@ -134,7 +134,7 @@ def layers(arch, rounds: int, seconds: float) -> list[tuple[str, float, float, s
                 kernel = str(torch._C._select_conv_backend(xp, layer.weight, layer.bias, list(layer.stride),
                                                             list(layer.padding), list(layer.dilation), False,
                                                             [0, 0], 1, None)).split(".")[-1]
-                mine = (lambda x=x, w=w, b=b, step=step: _conv(x, w, b, step, K))
+                mine = (lambda x=x, w=w, b=b, step=step: conv_layer(x, w, b, step, K))
                 theirs = (lambda xp=xp, layer=layer, pads=(left, right, top, bottom), xm=xm: layer(F.pad(xm, pads)))
                 nxt, nxm = torch.relu(mine()), torch.relu(theirs())
                 label = f"{name} {step.kernel}x{step.kernel}/{step.stride}"

@@ -31,7 +31,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # run from a check
 from deepga_cli.envs.maze import MazeSlots
 from deepga_cli.policies.registry import build_architecture
 from deepga_cli.policies.sparse import BackgroundPolicy
-from deepga_cli.policies.torch_net import _ACTS, BatchedPolicy, module_from_flat
+from deepga_cli.policies.torch_net import ACTIVATIONS, BatchedPolicy, module_from_flat
 
 
 def per_call(fn, calls: int) -> float:
@@ -73,7 +73,7 @@ def main() -> None:
             t["naive"] += per_call(lambda: [m(x[k, :, ...].float().div(255.0)) for k, m in enumerate(modules)], 2) * n / len(modules)
             t["dense"] += per_call(lambda: dense.act(w, x), 3)
             t["background"] += per_call(lambda: sparse.act(w, x, foreground=slots.foreground(np.arange(n)), base=base), 3)
-            h1 = _ACTS[first.act](base.clone()).view(n, 1, *first.out_hw, first.units)
+            h1 = ACTIVATIONS[first.act](base.clone()).view(n, 1, *first.out_hw, first.units)
             t["floor"] += per_call(lambda: sparse._forward(w, h1, start=1), 3)
             same &= torch.equal(sparse.act(w, x, foreground=slots.foreground(np.arange(n)), base=base), dense.act(w, x))
             t0 = time.process_time()

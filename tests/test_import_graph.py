@@ -21,17 +21,10 @@ ALLOWED = {
     "reporting": {"reporting", "genome", "envs", "errors"},
     "cli": {"cli", "engine", "reporting", "genome", "policies", "envs", "errors"},
 }
-# Private names still imported across modules outside envs, in files other engineers were rewriting when this
-# test was written: (importing module, imported module, name). Remove an entry when its import goes.
-KNOWN_PRIVATE = {
-    ("deepga_cli.engine.ray_evaluator", "deepga_cli.engine.evaluator", "_assemble"),
-    ("deepga_cli.engine.ray_evaluator", "deepga_cli.engine.evaluator", "_episodes"),
-    ("deepga_cli.policies.sparse", "deepga_cli.policies.torch_net", "_ACTS"),
-    ("deepga_cli.policies.sparse", "deepga_cli.policies.torch_net", "_conv"),
-    ("deepga_cli.policies.sparse", "deepga_cli.policies.torch_net", "_scale_uint8"),
-}
+# Private names allowed across modules, as (importing module, imported module, name): none. Keep it so.
+KNOWN_PRIVATE: set = set()
 
-KNOWN_CYCLES = [  # same: evaluator defers its import of ray_evaluator, which imports evaluator back
+KNOWN_CYCLES = [  # the one left: make_evaluator defers its import of ray_evaluator, which imports evaluator back
     ["deepga_cli.engine.evaluator", "deepga_cli.engine.ray_evaluator"],
 ]
 

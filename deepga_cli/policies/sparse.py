@@ -29,7 +29,7 @@ import torch
 
 from deepga_cli.errors import ConfigError
 from deepga_cli.genome.arch import Architecture
-from deepga_cli.policies.torch_net import _ACTS, BatchedPolicy, _conv, _scale_uint8
+from deepga_cli.policies.torch_net import ACTIVATIONS, BatchedPolicy, conv_layer, scale_uint8
 
 MAX_GROUP = 8  # observations per individual the exactness check covers (EpisodeRunner's default group)
 _INDEPENDENT: dict[tuple, bool] = {}  # rows_independent: key -> result
@@ -89,7 +89,7 @@ class BackgroundPolicy(BatchedPolicy):
         first = self._steps[0]
         w = weights[:, first.w_off : first.w_off + first.w_size]
         b = weights[:, first.b_off : first.b_off + first.units].unsqueeze(1)
-        return _conv(self._bg.expand(K, *self._bg.shape), w, b, first, K).reshape(K, self.base_size)
+        return conv_layer(self._bg.expand(K, *self._bg.shape), w, b, first, K).reshape(K, self.base_size)
 
     def rows_independent(self) -> bool:
         """Whether a first-layer GEMM row gets the same bits in a matrix of 2..max_rows rows as in the dense
@@ -196,14 +196,14 @@ class BackgroundPolicy(BatchedPolicy):
         patches = patches.view(torch.uint8).view(K, rows, k * k * ch)
         w = weights[:, first.w_off : first.w_off + first.w_size].view(K, k * k * ch, first.units)
         b = weights[:, first.b_off : first.b_off + first.units].unsqueeze(1)
-        y = torch.baddbmm(b, _scale_uint8(patches), w)  # (K, rows, units)
+        y = torch.baddbmm(b, scale_uint8(patches), w)  # (K, rows, units)
         base = self.base(weights) if base is None else torch.as_tensor(base, device=self.device)
         if base.shape != (K, self.base_size):
             raise ConfigError(f"base for {K} individuals must have shape ({K}, {self.base_size}), got {tuple(base.shape)}")
         y1 = base.view(K, 1, self.base_size).expand(K, M, self.base_size).clone(memory_format=torch.contiguous_format)
         y1 = y1.view(K * M * ho * wo, first.units)  # a copy: the caller's base stays as it was
         y1[torch.from_numpy(where).to(self.device)] = y.view(K * rows, first.units)[dest]
-        h1 = _ACTS[first.act](y1).view(K, M, ho, wo, first.units)
+        h1 = ACTIVATIONS[first.act](y1).view(K, M, ho, wo, first.units)
         if len(self._steps) == 1:
             return h1.reshape(K, M, self.n_outputs)
         return self._forward(weights, h1, start=1)

@@ -33,7 +33,7 @@ from deepga_cli.genome.arch import Architecture, conv_out, same_pads
 
 _SHARED_ROWS: dict[tuple, tuple[int, int]] = {}  # BatchedPolicy.shared_rows: key -> (result, limit checked)
 _ALONE_OK: dict[tuple, bool] = {}  # BatchedPolicy._alone_ok: key -> one individual alone gets its batch bits
-_ACTS = {"relu": torch.relu_, "tanh": torch.tanh_, "linear": lambda x: x}  # in place: our buffers
+ACTIVATIONS = {"relu": torch.relu_, "tanh": torch.tanh_, "linear": lambda x: x}  # in place: our buffers
 _MODULE_ACTS = {"relu": torch.relu, "tanh": torch.tanh, "linear": lambda x: x}  # autograd-safe
 
 
@@ -75,7 +75,7 @@ def _plan(arch: Architecture) -> tuple[_Step, ...]:
     return tuple(steps)
 
 
-def _scale_uint8(t: torch.Tensor) -> torch.Tensor:
+def scale_uint8(t: torch.Tensor) -> torch.Tensor:
     """uint8 pixels as float32 in [0, 1]; the one definition, so frames scaled before or inside the net agree bit for bit."""
     return t.to(torch.float32).div_(255.0)  # division, not * (1/255): the exact quotient
 
@@ -93,7 +93,7 @@ def obs_to_input(obs, device="cpu") -> torch.Tensor:
     """
     t = torch.as_tensor(obs).to(device)
     if t.dtype == torch.uint8:
-        return _scale_uint8(t)
+        return scale_uint8(t)
     if not t.dtype.is_floating_point:
         raise ConfigError(f"observations must be uint8 images or floats, got {t.dtype}; scale them to [0, 1] first")
     return t.to(torch.float32)
@@ -198,7 +198,7 @@ class BatchedPolicy:
             w = weights[:, step.w_off : step.w_off + step.w_size]
             b = weights[:, step.b_off : step.b_off + step.units].unsqueeze(1)  # (K, 1, out)
             if step.kind == "conv":
-                x = _conv(x, w, b, step, K)
+                x = conv_layer(x, w, b, step, K)
             else:
                 x = x.reshape(K, rows, -1)
                 if rows == 1:
@@ -207,7 +207,7 @@ class BatchedPolicy:
                     # outputs independent of how many observations of its individual share the call.
                     rows, x = 2, x.expand(K, 2, x.shape[2]).contiguous()
                 x = torch.baddbmm(b, x, w.view(K, *step.w_shape))
-            x = _ACTS[step.act](x)
+            x = ACTIVATIONS[step.act](x)
         return x[:, :M].reshape(K, M, self.n_outputs)
 
     __call__ = forward
@@ -251,12 +251,12 @@ class BatchedPolicy:
         return out
 
 
-def _conv(x: torch.Tensor, w: torch.Tensor, b: torch.Tensor, step: _Step, K: int) -> torch.Tensor:
+def conv_layer(x: torch.Tensor, w: torch.Tensor, b: torch.Tensor, step: _Step, K: int) -> torch.Tensor:
     """One conv for K individuals: NHWC (K*M, H, W, C) -> (K*M, Ho, Wo, O) by im2col and baddbmm."""
     k, s = step.kernel, step.stride
     top, bottom, left, right = step.pads
     if x.dtype == torch.uint8:  # raw images: scaled elementwise as obs_to_input scales them (the same bits)
-        x = _scale_uint8(x)  # before the patches, which repeat a pixel (k/s)^2 times: 4x fewer divisions for 8x8/4
+        x = scale_uint8(x)  # before the patches, which repeat a pixel (k/s)^2 times: 4x fewer divisions for 8x8/4
     if step.pads != (0, 0, 0, 0):
         x = F.pad(x, (0, 0, left, right, top, bottom))  # explicit, so SAME may be asymmetric
     else:
