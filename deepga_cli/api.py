@@ -174,8 +174,9 @@ def train(config: TrainConfig, folder, options: RunOptions = RunOptions(workers=
         The `Run`: ``run.strategy`` (elite, best, generation), ``run.frames_total``, ``run.folder``.
     """
     log = _log_kinds(log)
-    run = _run.start(folder, config, options, force=force, cache_dir=cache_dir)
-    return _drive(run, on_generation, log)
+    with _run.undo_failed_start(folder, force):  # a start that fails (a sink, a cluster) leaves no folder, as the CLI
+        run = _run.start(folder, config, options, force=force, cache_dir=cache_dir)
+        return _drive(run, on_generation, log)
 
 
 def resume(folder, frames: int | None = None, generations: int | None = None, options: RunOptions | None = None,

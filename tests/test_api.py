@@ -96,3 +96,22 @@ def test_mistakes_are_config_errors_that_leave_no_run_folder(tmp_path, noise_cac
     assert not (tmp_path / "r").exists()  # so the corrected call needs no force=True
     dg.train(config.replace(generations=1), tmp_path / "r", log="csv", cache_dir=noise_cache)  # one sink as a string
     assert (tmp_path / "r" / "log.csv").read_text().count("\n") == 2
+
+
+def test_a_failed_start_leaves_no_run_folder_and_the_retry_needs_no_force(tmp_path, noise_cache, monkeypatch):
+    import pytest
+
+    from deepga_cli.engine import run as run_mod
+    from deepga_cli.errors import ClusterError
+
+    def no_cluster(*a, **k):
+        raise ClusterError("--ray auto: Ray is not installed; pip install 'deepga[ray]'")
+
+    config = dg.preset("hard-maze", **TINY).replace(generations=1)
+    monkeypatch.setattr(run_mod, "make_evaluator", no_cluster)
+    with pytest.raises(ClusterError):
+        dg.train(config, tmp_path / "r", cache_dir=noise_cache)
+    assert not (tmp_path / "r").exists()  # config.json was written before the evaluator failed, and removed
+    monkeypatch.undo()
+    run = dg.train(config, tmp_path / "r", cache_dir=noise_cache)
+    assert run.strategy.generation == 1 and (tmp_path / "r" / "checkpoint.dga").is_file()

@@ -3,8 +3,6 @@
 from __future__ import annotations
 
 import json
-import shutil
-from contextlib import contextmanager
 from pathlib import Path
 
 from deepga_cli.cli.common import plural, print_json
@@ -12,7 +10,7 @@ from deepga_cli.engine.config import TrainConfig
 from deepga_cli.engine.loggers import LOG_KINDS
 from deepga_cli.errors import ConfigError
 
-__all__ = ["LOG_KINDS", "config_from_file", "undo_failed_start", "show_dry_run"]
+__all__ = ["LOG_KINDS", "config_from_file", "show_dry_run"]
 
 
 def config_from_file(path: Path, base: TrainConfig) -> TrainConfig:
@@ -32,27 +30,6 @@ def config_from_file(path: Path, base: TrainConfig) -> TrainConfig:
     if "sigma_schedule" in fields:
         fields["sigma_schedule"] = tuple((int(g), float(s)) for g, s in fields["sigma_schedule"])
     return base.replace(**fields)
-
-
-@contextmanager
-def undo_failed_start(folder: Path, force: bool = False):
-    """A run that fails before its first checkpoint leaves no folder behind (a retry then needs no --force).
-
-    A folder that already holds a run (refused without --force) is left as it is."""
-    folder = Path(folder)
-    existed = folder.exists()
-    held = any((folder / f).exists() for f in ("config.json", "log.jsonl", "checkpoint.dga"))
-    try:
-        yield
-    except BaseException:
-        if (force or not held) and not (folder / "checkpoint.dga").exists():
-            for name in ("config.json", "log.jsonl", "log.csv", "elite.dga", "best.dga"):
-                (folder / name).unlink(missing_ok=True)
-            for name in ("tensorboard", "wandb", "behaviors"):
-                shutil.rmtree(folder / name, ignore_errors=True)
-            if not existed and folder.is_dir() and not any(folder.iterdir()):
-                folder.rmdir()
-        raise
 
 
 def _duration(seconds: float) -> str:

@@ -10,7 +10,7 @@ import click
 
 from deepga_cli.cli.common import build_progress, console, plural
 from deepga_cli.cli.render import TrainDisplay
-from deepga_cli.cli.run_setup import LOG_KINDS, config_from_file, show_dry_run, undo_failed_start
+from deepga_cli.cli.run_setup import LOG_KINDS, config_from_file, show_dry_run
 from deepga_cli.cli.stopping import StopOnSignal
 from deepga_cli.engine.config import ALGORITHMS, SEED_MODES, RunOptions, TrainConfig
 from deepga_cli.engine.presets import PRESETS, TEST_EPISODES
@@ -196,7 +196,7 @@ def train_cmd(preset, workers, slots, device, ray_address, quiet, cache_dir, che
     if dry_run:
         return show_dry_run(config, options, out, cache_dir, con)
     n = TEST_EPISODES.get(preset, 0) if test_episodes is None else test_episodes
-    with undo_failed_start(out, force):  # nothing to resume before the first checkpoint: a retry needs no --force
+    with run_mod.undo_failed_start(out, force):  # nothing to resume before the first checkpoint: a retry needs no --force
         run = run_mod.start(out, config, options, force=force, cache_dir=cache_dir, progress=build_progress(con),
                             test_episodes=n)
         _drive(run, con, quiet, checkpoint_every, log_kinds)

@@ -23,7 +23,9 @@ import hashlib
 import io
 import json
 import os
+import shutil
 import time
+from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -126,6 +128,27 @@ def _normalisation(run: Run) -> tuple | None:
 
     return compute_obs_stats(run.env_spec, run.arch, run.table, c.obs_norm_policies, c.seed, c.max_episode_frames,
                              n_slots=run.options.slots, workers=run.options.workers)
+
+
+@contextmanager
+def undo_failed_start(folder: Path, force: bool = False):
+    """A run that fails before its first checkpoint leaves no folder behind (a retry then needs no --force).
+
+    A folder that already holds a run (refused without --force) is left as it is."""
+    folder = Path(folder)
+    existed = folder.exists()
+    held = any((folder / f).exists() for f in ("config.json", "log.jsonl", "checkpoint.dga"))
+    try:
+        yield
+    except BaseException:
+        if (force or not held) and not (folder / "checkpoint.dga").exists():
+            for name in ("config.json", "log.jsonl", "log.csv", "elite.dga", "best.dga"):
+                (folder / name).unlink(missing_ok=True)
+            for name in ("tensorboard", "wandb", "behaviors"):
+                shutil.rmtree(folder / name, ignore_errors=True)
+            if not existed and folder.is_dir() and not any(folder.iterdir()):
+                folder.rmdir()
+        raise
 
 
 def start(folder, config: TrainConfig, options: RunOptions = RunOptions(), force: bool = False,
