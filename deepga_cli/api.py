@@ -25,7 +25,8 @@ from deepga_cli.engine.config import RunOptions, TrainConfig
 from deepga_cli.engine.evaluate import Net, Scores, evaluate_net, load_net
 from deepga_cli.engine.evaluate import evaluate as _evaluate_genome
 from deepga_cli.engine.evaluate import test_max_frames
-from deepga_cli.engine.evaluator import WorkerSetup, make_evaluator
+from deepga_cli.engine.backends import make_evaluator
+from deepga_cli.engine.evaluator import WorkerSetup
 from deepga_cli.engine.loggers import LOG_KINDS, as_dict, for_run
 from deepga_cli.engine.netexport import PolicyNet, policy_net
 from deepga_cli.engine.presets import PRESETS

@@ -24,9 +24,7 @@ ALLOWED = {
 # Private names allowed across modules, as (importing module, imported module, name): none. Keep it so.
 KNOWN_PRIVATE: set = set()
 
-KNOWN_CYCLES = [  # the one left: make_evaluator defers its import of ray_evaluator, which imports evaluator back
-    ["deepga_cli.engine.evaluator", "deepga_cli.engine.ray_evaluator"],
-]
+KNOWN_CYCLES: list = []  # none: keep it so
 
 
 def module_name(path: Path) -> str:

@@ -17,7 +17,8 @@ from dataclasses import dataclass
 
 from deepga_cli.engine import run as run_mod
 from deepga_cli.engine.config import RunOptions, TrainConfig
-from deepga_cli.engine.evaluator import WorkerSetup, default_workers, make_evaluator
+from deepga_cli.engine.backends import default_workers, make_evaluator
+from deepga_cli.engine.evaluator import WorkerSetup
 
 
 @dataclass(frozen=True)

@@ -21,7 +21,8 @@ from pathlib import Path
 from typing import Callable
 
 import numpy as np
-from deepga_cli.engine.evaluator import WorkerSetup, default_workers, make_evaluator
+from deepga_cli.engine.backends import default_workers, make_evaluator
+from deepga_cli.engine.evaluator import WorkerSetup
 from deepga_cli.engine.seeding import episode_seeds
 from deepga_cli.engine.worker import Episode, EpisodeRunner, check_device, one_torch_thread
 from deepga_cli.envs import FAMILIES, EnvSpec, env_info, eval_max_frames, resolve_env

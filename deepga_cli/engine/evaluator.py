@@ -332,26 +332,3 @@ def _longest_run(episodes: list[Episode]) -> int:
         best = max(best, run)
         prev = e.genome
     return max(best, 1)
-
-
-def default_workers() -> int:
-    try:
-        return len(os.sched_getaffinity(0))
-    except AttributeError:
-        return os.cpu_count() or 1
-
-
-def make_evaluator(setup: WorkerSetup, workers: int, table: NoiseTable | None = None, ray_address: str | None = None,
-                   stop: threading.Event | None = None):
-    """Inline for one worker, processes for more (0 = one per CPU), Ray actors given a cluster address.
-
-    A `stop` set while worker processes start ends the wait for them (the evaluator then plays nothing).
-    """
-    if ray_address:
-        from deepga_cli.engine.ray_evaluator import make_ray_evaluator
-
-        return make_ray_evaluator(setup, ray_address, workers)
-    n = workers or default_workers()
-    if n == 1:
-        return InlineEvaluator(setup, table)
-    return ProcessEvaluator(setup, n, stop)

@@ -44,7 +44,8 @@ from collections.abc import Callable
 
 import numpy as np
 
-from deepga_cli.engine.evaluator import WorkerSetup, make_evaluator
+from deepga_cli.engine.backends import make_evaluator
+from deepga_cli.engine.evaluator import WorkerSetup
 from deepga_cli.engine.seeding import episode_seeds, stream
 from deepga_cli.engine.worker import Episode, one_torch_thread
 from deepga_cli.envs.registry import EnvSpec, env_info

@@ -33,7 +33,8 @@ import numpy as np
 
 from deepga_cli import __version__
 from deepga_cli.engine.config import RunOptions, TrainConfig
-from deepga_cli.engine.evaluator import WorkerSetup, make_evaluator
+from deepga_cli.engine.backends import make_evaluator
+from deepga_cli.engine.evaluator import WorkerSetup
 from deepga_cli.engine.generation import Partial, play_generation
 from deepga_cli.engine.records import GenerationRecord
 from deepga_cli.engine.state import from_checkpoint, to_checkpoint

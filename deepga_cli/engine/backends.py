@@ -1,0 +1,35 @@
+"""Which evaluator plays a run's episodes: this process, worker processes, or Ray actors.
+
+Its own module so that `evaluator` (the interface, inline and process evaluators) and
+`ray_evaluator` (which builds on that interface) import in one direction only.
+"""
+
+from __future__ import annotations
+
+import os
+import threading
+
+from deepga_cli.engine.evaluator import InlineEvaluator, ProcessEvaluator, WorkerSetup
+from deepga_cli.engine.ray_evaluator import make_ray_evaluator
+from deepga_cli.genome.noise import NoiseTable
+
+
+def default_workers() -> int:
+    try:
+        return len(os.sched_getaffinity(0))
+    except AttributeError:
+        return os.cpu_count() or 1
+
+
+def make_evaluator(setup: WorkerSetup, workers: int, table: NoiseTable | None = None, ray_address: str | None = None,
+                   stop: threading.Event | None = None):
+    """Inline for one worker, processes for more (0 = one per CPU), Ray actors given a cluster address.
+
+    A `stop` set while worker processes start ends the wait for them (the evaluator then plays nothing).
+    """
+    if ray_address:
+        return make_ray_evaluator(setup, ray_address, workers)
+    n = workers or default_workers()
+    if n == 1:
+        return InlineEvaluator(setup, table)
+    return ProcessEvaluator(setup, n, stop)
