@@ -97,6 +97,12 @@ def wait_until_idle(max_wait_s: float, idle: float = 0.93) -> str:
     return f"NOT quiet (CPU {seen:.0%} idle after waiting {max_wait_s:.0f} s): figures are distorted"
 
 
+def random_genome(rng: np.random.Generator, hi: int, mutations: int) -> Genome:
+    """A genome of `mutations` paper-sigma mutations at offsets drawn from [0, hi] (the benchmarks' test case)."""
+    return Genome(int(rng.integers(0, hi + 1)), tuple(int(x) for x in rng.integers(0, hi + 1, mutations)),
+                  (0.002,) * mutations)
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--mutations", type=int, default=1000)
@@ -115,8 +121,7 @@ def main(argv=None) -> int:
     n = arch.n_params
     rng = np.random.default_rng(0)
     hi = len(table) - n
-    genome = Genome(int(rng.integers(0, hi + 1)), tuple(int(x) for x in rng.integers(0, hi + 1, args.mutations)),
-                    (0.002,) * args.mutations)
+    genome = random_genome(rng, hi, args.mutations)
     threads = _threads(None)
 
     volume = args.mutations * n * 4

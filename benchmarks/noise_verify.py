@@ -41,9 +41,9 @@ except ImportError:  # run from a checkout without the package installed
 import numpy as np  # noqa: E402
 
 from deepga_cli.genome.decode import decode  # noqa: E402
-from deepga_cli.genome.genome import Genome  # noqa: E402
 from deepga_cli.genome.noise import PAPER_LENGTH, NoiseSpec, NoiseTable  # noqa: E402
 from deepga_cli.policies.registry import atari_large  # noqa: E402
+from decode import random_genome  # noqa: E402  (benchmarks/decode.py, beside this script)
 
 WORKER = """
 import sys, time
@@ -82,8 +82,7 @@ def main(argv=None) -> int:
     n = arch.n_params
     rng = np.random.default_rng(0)
     hi = len(table) - n
-    genome = Genome(int(rng.integers(0, hi + 1)), tuple(int(x) for x in rng.integers(0, hi + 1, args.mutations)),
-                    (0.002,) * args.mutations)
+    genome = random_genome(rng, hi, args.mutations)
     windows = (genome.init,) + genome.offsets
     reference = decode(genome, arch, table)  # warm up, and verifies this table object fully
 
