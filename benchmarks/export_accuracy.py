@@ -27,30 +27,11 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from deepga_cli.engine import netexport  # noqa: E402
 from deepga_cli.engine.evaluate import decode_net  # noqa: E402
-from deepga_cli.envs import make_slots, resolve_env  # noqa: E402
 from deepga_cli.genome import dga  # noqa: E402
 from deepga_cli.genome.noise import NoiseSpec, NoiseTable  # noqa: E402
 from deepga_cli.policies.torch_net import BatchedPolicy, module_from_flat  # noqa: E402
 
 GENOME = Path(__file__).resolve().parents[1] / "formats" / "vectors" / "genome-atari-large-3mut.dga"
-
-
-def recorded_frames(gf, policy, w, n=100) -> np.ndarray:
-    slots = make_slots(resolve_env(gf.env["id"], profile=gf.env["profile"]), 1, 20_000)
-    rng, frames = np.random.default_rng(0), []
-    try:
-        obs = slots.reset_slots([0], [7])
-        while len(frames) < n:
-            frames.append(np.array(obs[0]))
-            action = int(policy.act(w, torch.as_tensor(obs[None, :1]))[0, 0])
-            if rng.random() < 0.3:
-                action = int(rng.integers(gf.arch.n_outputs))
-            obs, _, done, _ = slots.step(np.array([action]))
-            if done[0]:
-                obs = slots.reset_slots([0], [len(frames)])
-    finally:
-        slots.close()
-    return np.stack(frames)
 
 
 def main() -> None:
@@ -71,7 +52,7 @@ def main() -> None:
         print(f"ONNX export: {time.perf_counter() - t0:.2f} s, {path.stat().st_size:,} bytes")
         session = onnxruntime.InferenceSession(str(path), providers=["CPUExecutionProvider"])
         rng = np.random.default_rng(1)
-        for name, x in (("recorded Frostbite", recorded_frames(gf, policy, w)),
+        for name, x in (("recorded Frostbite", netexport.recorded_observations(gf, net.theta)),
                         ("random", rng.integers(0, 256, (100, 84, 84, 4), dtype=np.uint8))):
             ref = policy.forward(w, torch.as_tensor(x)[None])[0].double().numpy()
             with torch.no_grad():

@@ -14,7 +14,7 @@ from deepga_cli.cli.main import cli
 from deepga_cli.engine import netexport
 from deepga_cli.engine.evaluate import decode_net
 from deepga_cli.engine.worker import EpisodeRunner
-from deepga_cli.envs import make_slots, resolve_env
+from deepga_cli.envs import resolve_env
 from deepga_cli.genome import dga
 from deepga_cli.genome.noise import NoiseSpec, NoiseTable
 from deepga_cli.policies.registry import mlp
@@ -38,24 +38,7 @@ def recorded(table, tmp_path_factory):
     path = tmp_path_factory.mktemp("onnx") / "agent.dga"
     dga.write(path, gf)
     net = decode_net(gf, table)
-    policy = BatchedPolicy(gf.arch)
-    w = torch.as_tensor(net.theta)[None]
-    spec = resolve_env(gf.env["id"], profile=gf.env["profile"])
-    slots = make_slots(spec, 1, 20_000)
-    frames, rng = [], np.random.default_rng(0)
-    try:
-        obs = slots.reset_slots([0], [7])
-        while len(frames) < 100:
-            frames.append(np.array(obs[0]))
-            action = int(policy.act(w, torch.as_tensor(obs[None, :1]))[0, 0])
-            if rng.random() < 0.3:  # some random moves, so the screens vary
-                action = int(rng.integers(gf.arch.n_outputs))
-            obs, _, done, _ = slots.step(np.array([action]))
-            if done[0]:
-                obs = slots.reset_slots([0], [len(frames)])
-    finally:
-        slots.close()
-    return path, net, np.stack(frames)
+    return path, net, netexport.recorded_observations(gf, net.theta, 100)
 
 
 def _decode(tmp_path, table_cache, genome, name):

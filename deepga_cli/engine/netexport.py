@@ -180,3 +180,27 @@ def write_weights(path, gf: GenomeFile, theta: np.ndarray, file_sha256: str, fmt
     else:
         raise ConfigError(f"--format {fmt!r} is not a weights format; choose one of {', '.join(FORMATS)}")
     return attrs
+
+
+def recorded_observations(gf: GenomeFile, theta: np.ndarray, n: int = 100, seed: int = 0) -> np.ndarray:
+    """`n` observations met playing `gf`'s weights `theta` in its environment, 30% of the moves random so the
+    screens vary: the inputs an export is checked on against deepga's own forward."""
+    from deepga_cli.envs import make_slots, resolve_env
+    from deepga_cli.policies.torch_net import BatchedPolicy
+
+    policy, w = BatchedPolicy(gf.arch), torch.as_tensor(theta)[None]
+    slots = make_slots(resolve_env(gf.env["id"], profile=gf.env["profile"]), 1, 20_000)
+    rng, frames = np.random.default_rng(seed), []
+    try:
+        obs = slots.reset_slots([0], [7])
+        while len(frames) < n:
+            frames.append(np.array(obs[0]))
+            action = int(policy.act(w, torch.as_tensor(obs[None, :1]))[0, 0])
+            if rng.random() < 0.3:
+                action = int(rng.integers(gf.arch.n_outputs))
+            obs, _, done, _ = slots.step(np.array([action]))
+            if done[0]:
+                obs = slots.reset_slots([0], [len(frames)])
+    finally:
+        slots.close()
+    return np.stack(frames)
