@@ -95,7 +95,7 @@ def eval_cmd(genome, episodes, seed, max_frames, workers, slots, device, video, 
         table = open_table(gf.noise, cache_dir, noise_file, con)
         table.require(gf.noise)
     max_frames = max_frames or ev.test_max_frames(spec)
-    con.print(f"playing {genome} ({source}) on {spec.id} ({spec.profile}): {episodes} episode{'s' if episodes != 1 else ''}, "
+    con.print(f"playing {genome} ({source}) on {spec.id} ({spec.profile}): {plural(episodes, 'episode')}, "
               f"{ev.START_PROTOCOL.get(spec.family, 'seeded start')}, cap {max_frames:,} frames ...")
     rec = None
     if video is not None:

@@ -6,7 +6,7 @@ from pathlib import Path
 
 import click
 
-from deepga_cli.cli.common import console, print_json
+from deepga_cli.cli.common import console, plural, print_json
 from deepga_cli.errors import ConfigError
 from deepga_cli.reporting import curves, listing, maze_plot, tables
 from deepga_cli.reporting.runs import METRICS, game_name, load_runs
@@ -77,8 +77,8 @@ def plot_cmd(runs, output, svg, metric, title, labels):
         written.append(curves.save_figure(fig, output.with_suffix(".svg")))
     games = len({r.env_id for r in data})
     groups = len({r.key for r in data})
-    console().print(f"wrote {' and '.join(map(str, written))}: {games} game{'s' * (games != 1)}, "
-                    f"{groups} group{'s' * (groups != 1)}, {len(data)} run{'s' * (len(data) != 1)}")
+    console().print(f"wrote {' and '.join(map(str, written))}: {plural(games, 'game')}, {plural(groups, 'group')},"
+                    f" {plural(len(data), 'run')}")
 
 
 def _num(x: float) -> str:

@@ -18,7 +18,6 @@ from dataclasses import dataclass
 from deepga_cli.engine import run as run_mod
 from deepga_cli.engine.config import RunOptions, TrainConfig
 from deepga_cli.engine.backends import default_workers, make_evaluator
-from deepga_cli.engine.evaluator import WorkerSetup
 
 
 @dataclass(frozen=True)
@@ -50,9 +49,7 @@ def estimate(config: TrainConfig, options: RunOptions = RunOptions(), cache_dir=
         run = run_mod.start(scratch, config, options, cache_dir=cache_dir, progress=progress)
         n = max(1, (options.workers or default_workers()) * options.slots)
         tasks = run.strategy.ask()[:n]
-        setup = WorkerSetup(run.env_spec, run.arch, str(run.table.path), run.table.identity, options.slots,
-                            run.config.max_episode_frames, options.device, run.obs_norm, options.group)
-        evaluator = make_evaluator(setup, options.workers, run.table, options.ray)
+        evaluator = make_evaluator(run_mod.worker_setup(run), options.workers, run.table, options.ray)
         try:
             t0 = time.perf_counter()
             outcomes = evaluator.evaluate(tasks, run.strategy.parents)
@@ -63,7 +60,7 @@ def estimate(config: TrainConfig, options: RunOptions = RunOptions(), cache_dir=
     episodes = sum(len(o.frames) for o in outcomes)
     frames = sum(sum(o.frames) for o in outcomes)
     per_episode = frames / max(episodes, 1)
-    per_generation = per_episode * (c.population * c.episodes + c.elite_candidates * c.elite_episodes)
+    per_generation = per_episode * run.strategy.episodes_in_generation()  # generation 1: no elite to replay
     budget = c.frames if c.generations is None else min(c.frames, int(c.generations * per_generation))
     return Estimate(c, run.env_spec.id, run.arch.name, run.arch.n_params, episodes, frames, seconds, per_generation,
                     budget)

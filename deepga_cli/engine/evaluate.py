@@ -15,7 +15,6 @@ both give the same scores (tests/test_eval.py).
 
 from __future__ import annotations
 
-import json
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable
@@ -169,10 +168,9 @@ def evaluate_net(net: Net, episodes: int, seed: int = 0, max_frames: int = TEST_
     """
     check_device(device)
     spec = env_for(net.env, net.arch)
-    theta = np.ascontiguousarray(net.theta, dtype=np.float32)
     setup = WorkerSetup(spec, net.arch, None, None, min(slots, episodes), max_frames, device, net.obs_norm,
-                        weights=theta)
-    return _play(setup, theta, [], None, episodes, seed, workers, progress)
+                        weights=net.theta)  # made contiguous float32 there, once
+    return _play(setup, setup.weights, [], None, episodes, seed, workers, progress)
 
 
 def _play(setup: WorkerSetup, player, parents, table, episodes: int, seed: int, workers: int,

@@ -123,8 +123,7 @@ class InlineEvaluator(Evaluator):
     def play(self, episodes, parents, stop=None):
         if self.runner is None:  # the last play was abandoned midway: its slots hold stale episodes
             self.runner = self.setup.runner(self.table)
-        if self.runner.cache is not None:
-            self.runner.set_parents(parents)
+        self.runner.set_parents(parents)
 
         def check(slots):
             if stop is not None and stop.is_set():
@@ -184,8 +183,7 @@ def _worker_main(wid: int, ppid: int, setup: WorkerSetup, ctrl, tasks_q, results
                 break
             wire_parents, first = msg
             parents = [decode_wire(m, []) for m in wire_parents]
-            if runner.cache is not None:
-                runner.set_parents(parents)
+            runner.set_parents(parents)
 
             def episode(item):
                 k, g, s = item

@@ -147,8 +147,7 @@ class Player:
     def set_parents(self, generation: int, wire: list) -> None:
         self.generation = generation
         self.parents = [decode_wire(m, []) for m in wire]
-        if self.runner.cache is not None:
-            self.runner.set_parents(self.parents)
+        self.runner.set_parents(self.parents)
 
     def play(self, generation: int, chunk: list) -> list:
         if generation != self.generation:  # cannot happen with in-order actor tasks; guard all the same

@@ -238,8 +238,7 @@ def record_episode(net: Net, spec: EnvSpec, path, seed: int = 0, max_frames: int
         >>> rec = record_episode(load_net("net.h5"), resolve_env("Frostbite"), "frostbite.gif")
     """
     path = check_target(path)
-    theta = np.ascontiguousarray(net.theta, dtype=np.float32)
-    setup = WorkerSetup(spec, net.arch, None, None, 1, max_frames, device, net.obs_norm, weights=theta)
+    setup = WorkerSetup(spec, net.arch, None, None, 1, max_frames, device, net.obs_norm, weights=net.theta)
     writer = None
     with one_torch_thread():
         evaluator = InlineEvaluator(setup, on_step=lambda slots: writer.append(render(0)))  # the one episode runner
@@ -251,7 +250,7 @@ def record_episode(net: Net, spec: EnvSpec, path, seed: int = 0, max_frames: int
                                   f" ({type(slots).__name__}) have no render(slot); evaluate without --record")
             fps = frames_per_second(spec, slots)
             with _video(path, fps) as writer:
-                ((_, score, frames, _),) = evaluator.play([Episode(0, theta, eval_seeds(seed, 1)[0])], [])
+                ((_, score, frames, _),) = evaluator.play([Episode(0, setup.weights, eval_seeds(seed, 1)[0])], [])
             return Recording(path, score, frames, writer.count, fps)
         finally:
             evaluator.close()

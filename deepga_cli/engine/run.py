@@ -330,6 +330,12 @@ def _checkpoint(run: Run, record: GenerationRecord) -> None:
         raise CheckpointWriteError(_io_message(folder, e)) from None
 
 
+def worker_setup(run: Run) -> WorkerSetup:
+    """What every worker of `run` needs to play its episodes (only seeds travel after this)."""
+    return WorkerSetup(run.env_spec, run.arch, str(run.table.path), run.table.identity, run.options.slots,
+                       run.config.max_episode_frames, run.options.device, run.obs_norm, run.options.group)
+
+
 def budget_left(run: Run) -> bool:
     c = run.config
     if run.frames_total >= c.frames:
@@ -347,8 +353,7 @@ def train(run: Run, progress=None, stop=None, checkpoint_every: float = CHECKPOI
         checkpoint_every: seconds between checkpoints inside a generation.
         clock: seconds, for `checkpoint_every` (tests pass a fake one).
     """
-    setup = WorkerSetup(run.env_spec, run.arch, str(run.table.path), run.table.identity, run.options.slots,
-                        run.config.max_episode_frames, run.options.device, run.obs_norm, run.options.group)
+    setup = worker_setup(run)
     if not budget_left(run):
         return
     if run.boundary is None:

@@ -280,8 +280,9 @@ class EpisodeRunner:
             self.obs_norm = tuple(torch.as_tensor(np.asarray(a), dtype=torch.float32, device=device) for a in obs_norm)
 
     def set_parents(self, parents) -> None:
-        """Keep exactly these genomes decoded (the current generation's parents)."""
-        self.cache.keep_only(parents)
+        """Keep exactly these genomes decoded (the current generation's parents); nothing to keep without a table."""
+        if self.cache is not None:
+            self.cache.keep_only(parents)
 
     def input(self, obs: torch.Tensor) -> torch.Tensor:
         """Observations as the network takes them: uint8 images as they are (the policy scales them
