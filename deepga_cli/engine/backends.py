@@ -6,19 +6,16 @@ Its own module so that `evaluator` (the interface, inline and process evaluators
 
 from __future__ import annotations
 
-import os
 import threading
 
 from deepga_cli.engine.evaluator import InlineEvaluator, ProcessEvaluator, WorkerSetup
 from deepga_cli.engine.ray_evaluator import make_ray_evaluator
-from deepga_cli.genome.noise import NoiseTable
+from deepga_cli.genome.noise import NoiseTable, available_cpus
 
 
 def default_workers() -> int:
-    try:
-        return len(os.sched_getaffinity(0))
-    except AttributeError:
-        return os.cpu_count() or 1
+    """Worker processes when --workers is 0: one per usable CPU."""
+    return available_cpus()
 
 
 def make_evaluator(setup: WorkerSetup, workers: int, table: NoiseTable | None = None, ray_address: str | None = None,

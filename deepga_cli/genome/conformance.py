@@ -15,8 +15,6 @@ import json
 import sys
 from pathlib import Path
 
-import numpy as np
-
 from deepga_cli.errors import DeepgaError
 from deepga_cli.genome import dga
 from deepga_cli.genome.decode import decode
@@ -32,14 +30,8 @@ def result(path: Path, cache_dir: Path | None = None) -> dict:
         if not genomes:
             return {"params_sha256": []}
         table = open_for(obj.noise, cache_dir)
-        hashes = []
-        for g in genomes:
-            with np.errstate(over="ignore", invalid="ignore"):  # an overflow is reported as the error below
-                theta = decode(g, obj.arch, table)
-            if not np.isfinite(theta).all():  # dga.md, Decoding: weights MUST be finite
-                return {"error": "NonFiniteWeightsError"}
-            hashes.append(params_sha256(theta))
-        return {"params_sha256": hashes}
+        # decode raises NonFiniteWeightsError itself (dga.md, Decoding: weights MUST be finite)
+        return {"params_sha256": [params_sha256(decode(g, obj.arch, table)) for g in genomes]}
     except DeepgaError as e:
         return {"error": type(e).__name__}
 

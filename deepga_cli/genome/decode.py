@@ -18,7 +18,6 @@ returned (NonFiniteWeightsError: finite sigmas can still overflow float32).
 from __future__ import annotations
 
 import math
-import os
 import warnings
 from collections import OrderedDict
 from concurrent.futures import ThreadPoolExecutor
@@ -28,7 +27,7 @@ import numpy as np
 from deepga_cli.errors import DgaSeedRangeError, NonFiniteWeightsError
 from deepga_cli.genome.arch import Architecture
 from deepga_cli.genome.genome import Genome
-from deepga_cli.genome.noise import NoiseTable
+from deepga_cli.genome.noise import NoiseTable, available_cpus
 
 # Floats per block of `decode`: 256 KiB, so a block of theta and its product (512 KiB) stay in a
 # core's L2 while every mutation is applied; at or near the best of 64 KiB-1 MiB on the 2-core
@@ -118,12 +117,7 @@ def _accumulate(theta: np.ndarray, muts: list[tuple[np.ndarray, np.float32]], lo
 
 
 def _threads(threads: int | None) -> int:
-    if threads is not None:
-        return max(1, threads)
-    try:
-        return len(os.sched_getaffinity(0))
-    except AttributeError:  # not Linux
-        return os.cpu_count() or 1
+    return max(1, threads) if threads is not None else available_cpus()
 
 
 def decode(genome: Genome, arch: Architecture, table: NoiseTable, threads: int | None = None) -> np.ndarray:

@@ -260,7 +260,8 @@ def _map(path: Path, length: int) -> np.ndarray:
     return np.frombuffer(mm, dtype="<f4", count=length)
 
 
-def _cpus() -> int:
+def available_cpus() -> int:
+    """CPUs this process may run on (its affinity mask on Linux): the default count of threads and workers."""
     try:
         return len(os.sched_getaffinity(0))
     except AttributeError:  # not Linux
@@ -333,7 +334,7 @@ class NoiseTable:
     def verify_blocks(self, threads: int | None = None) -> int:
         """Verify every block not yet verified in this process (in `threads`, default all CPUs); returns how many."""
         todo = [b for b in range(len(self._ok)) if not self._ok[b]]
-        self._check(todo, threads or _cpus())
+        self._check(todo, threads or available_cpus())
         return len(todo)
 
     def _blocks_of(self, offset: int, n: int) -> tuple[int, int]:

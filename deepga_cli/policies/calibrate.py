@@ -41,7 +41,7 @@ import torch
 
 from deepga_cli.genome.arch import Architecture
 from deepga_cli.genome.atomic import write_atomic
-from deepga_cli.genome.noise import default_cache_dir
+from deepga_cli.genome.noise import available_cpus, default_cache_dir
 from deepga_cli.policies.torch_net import BatchedPolicy
 
 VERSION = 1  # of calibration.json's layout
@@ -66,15 +66,8 @@ def machine() -> dict:
     except OSError:
         pass
     env = {k: os.environ[k] for k in ("MKL_ENABLE_INSTRUCTIONS", "ONEDNN_MAX_CPU_ISA", "MKL_CBWR") if k in os.environ}
-    return {"cpu": model, "cores": _cores(), "torch": torch.__version__,
+    return {"cpu": model, "cores": available_cpus(), "torch": torch.__version__,
             "isa": torch.backends.cpu.get_cpu_capability(), "env": env}
-
-
-def _cores() -> int:
-    try:
-        return len(os.sched_getaffinity(0))
-    except AttributeError:  # not Linux
-        return os.cpu_count() or 1
 
 
 def _key(arch: Architecture) -> str:
@@ -165,7 +158,7 @@ def measure(arch: Architecture, candidates=CANDIDATES, threads: int | None = Non
     vectors read every call. Its CPU time (``time.thread_time``) per
     individual is taken, so other programs' load on a shared machine counts
     as little as it can; the median over threads, the best over `rounds`."""
-    threads = threads or min(_cores(), MAX_THREADS)
+    threads = threads or min(available_cpus(), MAX_THREADS)
     nbytes = 4 * arch.n_params
     candidates = [k for k in candidates if k * nbytes * threads <= MAX_BYTES] or [1]
     policy = BatchedPolicy(arch)
