@@ -21,8 +21,11 @@ from __future__ import annotations
 import argparse
 import hashlib
 import json
+import os
 import struct
+import subprocess
 import sys
+import tempfile
 import time
 from pathlib import Path
 
@@ -30,6 +33,7 @@ try:
     import deepga_cli  # noqa: F401
 except ImportError:
     sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+REPO = Path(__file__).resolve().parents[1]
 
 import numpy as np
 
@@ -99,9 +103,38 @@ def derived_case(m: int) -> None:
     assert former_rice_decode(coded, k, m) == kids
     assert former_offsets(7, kids, modulus) == g.offsets
     former, former_cpu = time.perf_counter() - t, time.process_time() - c
+    fresh = fresh_open(data)
     print(f"derived genome, {m:,} mutations, {len(data):,} bytes (rice:{k}):")
     print(f"  open now {new:.3f} s wall, {new_cpu:.3f} s CPU ({new_cpu / m * 1e6:.2f} us per mutation);"
           f" the former reader's two loops alone {former:.3f} s wall, {former_cpu:.3f} s CPU; {former_cpu / new_cpu:.1f}x")
+    print(f"  in a fresh process, as `deepga info` opens it (median of 5): {fresh[0]:.3f} s wall, {fresh[1]:.3f} s CPU"
+          f" ({fresh[2]:.3f} s of it the kernel's: page faults for {fresh[3]:,} new pages)")
+
+
+FRESH = """
+import resource, sys, time
+from deepga_cli.genome import dga
+data = open(sys.argv[1], "rb").read()
+r0, t = resource.getrusage(resource.RUSAGE_SELF), time.perf_counter()
+dga.loads(data)
+wall, r1 = time.perf_counter() - t, resource.getrusage(resource.RUSAGE_SELF)
+print(wall, r1.ru_utime + r1.ru_stime - r0.ru_utime - r0.ru_stime, r1.ru_stime - r0.ru_stime, r1.ru_minflt - r0.ru_minflt)
+"""
+
+
+def fresh_open(data: bytes) -> tuple[float, float, float, int]:
+    """The first open in a new process (wall, CPU, system CPU, page faults): what a command pays, with
+    no memory that an earlier open left behind to reuse. Median of 5 processes, by wall time."""
+    with tempfile.TemporaryDirectory() as tmp:
+        path = Path(tmp, "long.dga")
+        path.write_bytes(data)
+        runs = []
+        for _ in range(5):
+            out = subprocess.run([sys.executable, "-c", FRESH, str(path)], capture_output=True, text=True, check=True,
+                                 env={**os.environ, "PYTHONPATH": str(REPO)})
+            wall, cpu, system, faults = out.stdout.split()
+            runs.append((float(wall), float(cpu), float(system), int(faults)))
+    return sorted(runs)[2]
 
 
 def chain_file(n: int) -> bytes:

@@ -139,6 +139,19 @@ def test_info_text(run, name):
     assert ".dga v1" in r.stdout and ("compression" in r.stdout) == (name != "population-empty.dga")
 
 
+def test_info_text_of_a_file_larger_than_its_weights(run, tmp_path):
+    """A long genome of a small net is larger than its weights: the ratio keeps two digits, not "0x"."""
+    from deepga_cli.genome import dga
+    from deepga_cli.genome.genome import Genome
+
+    src = dga.read_genome(VECTORS / "genome-mlp-5mut.dga")
+    long = dga.GenomeFile(Genome(src.genome.init, tuple(range(3_000)), (0.002,) * 3_000), src.noise, src.arch, src.env)
+    dga.write(tmp_path / "long.dga", long)
+    line = [x for x in run("info", tmp_path / "long.dga").stdout.splitlines() if "compression" in x][0]
+    ratio = json.loads(run("info", tmp_path / "long.dga", "--json").stdout)["compression_ratio"]
+    assert ratio < 1 and line.split()[1] == f"{ratio:.2g}x", line
+
+
 def test_info_of_a_derived_genome(run):
     s = json.loads(run("info", VECTORS / "genome-mlp-derived.dga", "--json").stdout)
     assert s["derived"] is True and s["child_index_max"] == 2_000 and s["n_mutations"] == 6

@@ -24,6 +24,7 @@ from hypothesis import strategies as st
 from deepga_cli.errors import DgaChecksumError, DgaError, DgaTruncatedError
 from deepga_cli.genome import dga
 from deepga_cli.genome.decode import decode
+from deepga_cli.genome import encoding
 from deepga_cli.genome.encoding import D1, rice_decode
 from deepga_cli.genome.noise import NoiseSpec, NoiseTable
 
@@ -122,6 +123,46 @@ def test_random_rice_streams(data, k, count):
         assert type(e).__name__ == "DgaBodyError"
         return
     assert len(values) == count and all(0 <= v < 2**32 - 1 for v in values)
+
+
+def _rice_reference(data: bytes, k: int, count: int) -> list[int] | None:
+    """The spec's Rice rules bit by bit: `count` codes below 2^32 - 1, under 8 padding bits, all zero; else None."""
+    bits = [(data[b // 8] >> (b % 8)) & 1 for b in range(len(data) * 8)]
+    out, pos = [], 0
+    for _ in range(count):
+        q = 0
+        while pos < len(bits) and bits[pos]:
+            q, pos = q + 1, pos + 1
+        if pos + 1 + k > len(bits):
+            return None
+        value = (q << k) | sum(bits[pos + 1 + i] << i for i in range(k))
+        if value >= 2**32 - 1:
+            return None
+        out.append(value)
+        pos += 1 + k
+    return out if len(bits) - pos < 8 and not any(bits[pos:]) else None
+
+
+@FUZZ
+@given(st.integers(0, 300), st.integers(0, 2**32 - 1), st.integers(0, 12), st.integers(-2, 2),
+       st.lists(st.integers(0, 10**6), max_size=3))
+def test_rice_decode_agrees_with_the_rules_bit_by_bit(length, seed, k, count_change, flips):
+    """Valid streams of up to 300 codes (several of the decoder's 32-code lanes), with the count or bits
+    perturbed: the decoder returns what the bit-by-bit rules read, or a DgaBodyError where they fail."""
+    rng = np.random.default_rng(seed)
+    values = rng.integers(0, rng.choice([2, 40, 3000]), length).tolist()
+    data = bytearray(encoding.rice_encode(values, k))
+    for f in flips:
+        if data:
+            data[f % len(data)] ^= 1 << (f % 8)
+    count = max(0, len(values) + count_change)
+    expected = _rice_reference(bytes(data), k, count)
+    try:
+        got = rice_decode(bytes(data), k, count)
+    except DgaError as e:
+        assert type(e).__name__ == "DgaBodyError" and expected is None
+        return
+    assert got == expected
 
 
 edits = st.lists(

@@ -99,7 +99,9 @@ def info_cmd(genome, as_json):
     for k, v in sorted(s["meta"].items()):
         con.print(f"  {_text(k):<11} {_text(v)}")
     if s["compression_ratio"]:  # an empty population has no weights to compare with
-        con.print(f"  compression {s['compression_ratio']:,.0f}x against float32 weights")
+        ratio = s["compression_ratio"]  # below 10, two significant digits: a long genome of a small net is < 1x
+        con.print(f"  compression {ratio:,.0f}x against float32 weights" if ratio >= 10 else
+                  f"  compression {ratio:.2g}x against float32 weights")
 
 
 def _text(value) -> str:

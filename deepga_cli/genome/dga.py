@@ -69,7 +69,7 @@ from deepga_cli.genome.dga_schema import (
     short,
     split_body,
 )
-from deepga_cli.genome.genome import Genome, sigma_runs
+from deepga_cli.genome.genome import Genome, expand_runs, sigma_runs
 from deepga_cli.genome.members import Members
 from deepga_cli.genome.noise import NoiseIdentity
 
@@ -318,7 +318,7 @@ def _genome(header, parts, runs, norm_names, noise: NoiseIdentity, arch: Archite
         raise DgaBodyError(f"genome file declares unexpected arrays {short(sorted(extra))} (only {allowed} and obs_norm's)")
     if not is_derived:
         seeds = seeds.tolist()  # the body holds them, so the runs (which sum to their count) are small too
-        return Genome(seeds[0], tuple(seeds[1:]), tuple(v for count, v in runs for _ in range(count)))
+        return Genome(seeds[0], tuple(seeds[1:]), expand_runs(runs))
     if seeds.shape[0] != 1:
         raise DgaBodyError(f"a derived genome's seeds array holds the init offset alone, got {seeds.shape[0]:,} seeds")
     coded = bytes(body_array(parts, "children", ("<u1",), 1))
@@ -329,7 +329,7 @@ def _genome(header, parts, runs, norm_names, noise: NoiseIdentity, arch: Archite
         raise DgaSeedRangeError(f"the network has {arch.n_params:,} parameters but the noise table only"
                                 f" {noise.length:,} values, so no offset can be derived")
     init = int(seeds[0])
-    sigmas = tuple(v for c, v in runs for _ in range(c))
+    sigmas = expand_runs(runs)
     return Genome(init, derived.offsets(init, children, modulus), sigmas, tuple(children))
 
 

@@ -93,8 +93,10 @@ def rice_decode(data: bytes, k: int, count: int) -> list[int]:
 
     Linear in the stream: a code ends at the first zero bit at or after its start and the next one
     starts `k` bits later, so "the zero that ends the next code" is a table over the zero bits, and
-    the zeros that end the `count` codes are its orbit from the first zero, found by pointer doubling
-    (log2(count) numpy gathers) instead of a Python step per code.
+    the zeros that end the `count` codes are its orbit from the first zero. The orbit is found in
+    two levels, without a Python step per code: the table composed with itself 2^d times (d numpy
+    gathers) gives every 2^d-th end, one Python step each, and 2^d - 1 gathers from those fill in
+    the rest.
     """
     n_bits = len(data) * 8
     if count * (k + 1) > n_bits:
@@ -110,12 +112,7 @@ def rice_decode(data: bytes, k: int, count: int) -> list[int]:
         before = np.zeros(n_bits + 1, dtype=index)  # zero bits before bit b
         np.cumsum(is_zero, dtype=index, out=before[1:])
         step = np.append(before[np.minimum(zeros + (1 + k), n_bits)], index(n_zeros))  # n_zeros: no zero left
-        ends = np.zeros(1, dtype=index)  # index (among the zeros) of the zero ending code 1, 2, ...
-        while len(ends) < count:
-            ends = np.concatenate((ends, step[ends]))
-            if len(ends) < count:
-                step = step[step]
-        ends = ends[:count]
+        ends = _orbit(step, count)  # index (among the zeros) of the zero ending code 1, 2, ...
         complete = int(np.searchsorted(ends, n_zeros))  # codes found before the stream ran out of zeros
         end_bits = zeros[ends[:complete]]
         if complete and int(end_bits[-1]) + 1 + k > n_bits:
@@ -124,13 +121,13 @@ def rice_decode(data: bytes, k: int, count: int) -> list[int]:
         end_bits = end_bits.astype(np.int64)
         starts = np.concatenate(([0], end_bits[:-1] + 1 + k))[:complete]
         quotients = (end_bits - starts).astype(np.uint64)
-        first_big = _first_big(bits, end_bits, k, quotients)
+        first_big = _first_big(data, end_bits, k, quotients)
         if first_big is not None:
             i, value = first_big
             raise DgaBodyError(f"child index {value:,} of mutation {i + 1} is not below {RICE_LIMIT:,}")
         if complete < count:
             raise DgaBodyError(f"children array ends inside the Rice code of mutation {complete + 1} of {count:,}")
-        values = (quotients << np.uint64(k)) | _low_bits(bits, end_bits, k)
+        values = (quotients << np.uint64(k)) | _low_bits(data, end_bits, k)
         pos = int(end_bits[-1]) + 1 + k
     if n_bits - pos >= 8:
         raise DgaBodyError(f"children array has {(n_bits - pos) // 8:,} bytes more than its {count:,} Rice codes need")
@@ -139,15 +136,35 @@ def rice_decode(data: bytes, k: int, count: int) -> list[int]:
     return values.tolist() if count else []
 
 
-def _low_bits(bits: np.ndarray, end_bits: np.ndarray, k: int) -> np.ndarray:
-    """The `k` remainder bits after each code's terminating zero, LSB first."""
-    low = np.zeros(len(end_bits), dtype=np.uint64)
-    for b in range(k):
-        low |= bits[end_bits + 1 + b].astype(np.uint64) << np.uint64(b)
-    return low
+def _orbit(step: np.ndarray, count: int) -> np.ndarray:
+    """``0, step[0], step[step[0]], ...``: the first `count` points of the orbit of 0 (`step` maps its last entry to itself)."""
+    d = min(5, (count - 1).bit_length())  # 2^d = 32: a few Python steps per 32 codes, d passes over the table
+    jump = step
+    for _ in range(d):
+        jump = jump[jump]
+    lanes = -(-count // (1 << d))
+    grid = np.empty((1 << d, lanes), dtype=step.dtype)
+    point = 0
+    for i in range(lanes):
+        grid[0, i] = point
+        point = int(jump[point])
+    for i in range(1, 1 << d):
+        np.take(step, grid[i - 1], out=grid[i])
+    return grid.T.ravel()[:count]
 
 
-def _first_big(bits, end_bits, k, quotients) -> tuple[int, int] | None:
+def _low_bits(data: bytes, end_bits: np.ndarray, k: int) -> np.ndarray:
+    """The `k` remainder bits after each code's terminating zero, LSB first.
+
+    One gather of the little-endian 64-bit word at each remainder's first byte (k + 7 <= 38 bits).
+    """
+    buf = np.frombuffer(bytes(data) + bytes(8), dtype=np.uint8)
+    words = np.ndarray((len(buf) - 7,), dtype="<u8", buffer=buf, strides=(1,)).copy()  # word at every byte
+    start = end_bits + 1
+    return (words[start >> 3] >> (start & 7).view(np.uint64)) & np.uint64((1 << k) - 1)
+
+
+def _first_big(data, end_bits, k, quotients) -> tuple[int, int] | None:
     """(mutation index, value) of the first code whose index is 2^32 - 1 or more, else None."""
     big = quotients >= np.uint64(RICE_LIMIT >> k)  # below that, (q << k) | low < RICE_LIMIT
     if not big.any():
@@ -155,7 +172,7 @@ def _first_big(bits, end_bits, k, quotients) -> tuple[int, int] | None:
     cand = np.flatnonzero(big)
     q = quotients[cand]
     huge = q > np.uint64(RICE_LIMIT)  # q << k could wrap around 2^64: such a value is far too big anyway
-    values = (np.where(huge, 0, q) << np.uint64(k)) | _low_bits(bits, end_bits[cand], k)
+    values = (np.where(huge, 0, q) << np.uint64(k)) | _low_bits(data, end_bits[cand], k)
     over = np.flatnonzero(huge | (values >= np.uint64(RICE_LIMIT)))
     if not len(over):
         return None

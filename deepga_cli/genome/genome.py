@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import hashlib
 import struct
+from itertools import chain, repeat
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -27,6 +28,22 @@ OFFSET_BITS = 28  # the paper's seeds: offsets below 2^28 index a 250M-float tab
 def f32(x: float) -> float:
     """`x` rounded to float32 (as a Python float): the sigma the decoder uses."""
     return float(np.float32(x))
+
+
+def f32_tuple(values) -> tuple[float, ...]:
+    """`values` rounded to float32, as Python floats; one float object per run of equal values.
+
+    A long genome's sigmas are a few runs (one per schedule step), so this holds a few objects
+    where ``tolist()`` would make one per mutation.
+    """
+    with np.errstate(over="ignore"):
+        arr = np.asarray(values, dtype=np.float32).reshape(-1)
+    bits = arr.view(np.uint32)  # runs of equal bits: -0.0 stays -0.0 (the decoder's sums can tell)
+    starts = np.flatnonzero(np.r_[True, bits[1:] != bits[:-1]]) if arr.size else np.zeros(0, dtype=np.intp)
+    if len(starts) * 8 > arr.size:
+        return tuple(arr.tolist())
+    counts = np.diff(np.r_[starts, arr.size]).tolist()
+    return tuple(chain.from_iterable(repeat(v, c) for v, c in zip(arr[starts].tolist(), counts)))
 
 
 @dataclass(frozen=True)
@@ -53,9 +70,11 @@ class Genome:
         # Store exactly what the decoder uses (ints, float32 sigmas), so that a genome
         # built with sigma 0.002 equals (and hashes like) the same genome read from a file.
         object.__setattr__(self, "init", int(self.init))
-        object.__setattr__(self, "offsets", tuple(map(int, self.offsets)))
-        with np.errstate(over="ignore"):
-            object.__setattr__(self, "sigmas", tuple(np.asarray(self.sigmas, dtype=np.float32).tolist()))
+        offsets = tuple(self.offsets)
+        if set(map(type, offsets)) - {int}:  # numpy integers, bools: stored as plain ints
+            offsets = tuple(map(int, offsets))
+        object.__setattr__(self, "offsets", offsets)
+        object.__setattr__(self, "sigmas", f32_tuple(self.sigmas))
 
     def __len__(self) -> int:
         """Number of mutations."""
@@ -126,10 +145,15 @@ class Genome:
 
 def sigma_runs(sigmas) -> list[tuple[int, float]]:
     """Run-length encoding ``[(count, sigma), ...]`` of a sigma sequence."""
-    runs: list[list] = []
-    for s in sigmas:
-        if runs and runs[-1][1] == s:
-            runs[-1][0] += 1
-        else:
-            runs.append([1, s])
-    return [(c, s) for c, s in runs]
+    values = tuple(sigmas)
+    if not values:
+        return []
+    arr = np.asarray(values, dtype=np.float64)
+    starts = np.flatnonzero(np.r_[True, arr[1:] != arr[:-1]])  # == as Python compares: NaN alone, -0.0 with 0.0
+    counts = np.diff(np.r_[starts, arr.size])
+    return [(c, values[i]) for i, c in zip(starts.tolist(), counts.tolist())]
+
+
+def expand_runs(runs) -> tuple[float, ...]:
+    """Inverse of `sigma_runs`: the sigma sequence of ``[(count, sigma), ...]``."""
+    return tuple(chain.from_iterable(repeat(s, c) for c, s in runs))
