@@ -37,7 +37,15 @@ from deepga_cli.genome import dga
 from deepga_cli.genome.decode import decode as _decode
 from deepga_cli.genome.dga import GenomeFile
 from deepga_cli.genome.genome import Genome
-from deepga_cli.genome.noise import GENERATOR, PAPER_LENGTH, PAPER_SEED, NoiseSpec, NoiseTable, open_for
+from deepga_cli.genome.noise import (
+    DEFAULT_MAX_TABLE_GB,
+    GENERATOR,
+    PAPER_LENGTH,
+    PAPER_SEED,
+    NoiseSpec,
+    NoiseTable,
+    open_for,
+)
 from deepga_cli.genome.summary import genome_summary
 
 __all__ = [
@@ -181,10 +189,14 @@ def train(config: TrainConfig, folder, options: RunOptions = RunOptions(workers=
 
 
 def resume(folder, frames: int | None = None, generations: int | None = None, options: RunOptions | None = None,
-           on_generation: Callback | None = None, log=(), cache_dir=None) -> _run.Run:
-    """Continue the run in `folder` from its checkpoint (as `deepga resume`), optionally with a new budget."""
+           on_generation: Callback | None = None, log=(), cache_dir=None,
+           max_table_gb: float | None = DEFAULT_MAX_TABLE_GB) -> _run.Run:
+    """Continue the run in `folder` from its checkpoint (as `deepga resume`), optionally with a new budget.
+
+    A missing noise table the folder names is built only up to `max_table_gb` GB (None: no limit).
+    """
     log = _log_kinds(log)
-    run = _run.resume(folder, frames, generations, options, cache_dir=cache_dir)
+    run = _run.resume(folder, frames, generations, options, cache_dir=cache_dir, max_table_gb=max_table_gb)
     return _drive(run, on_generation, log)
 
 

@@ -310,3 +310,33 @@ def test_a_genome_naming_an_unknown_table_keeps_nothing(tmp_path):
     assert r.exit_code == 1 and all(line.startswith("building noise table: ") for line in lines[:-1])
     assert lines[-1].startswith("deepga: error: the genome names noise table") and "none was kept" in lines[-1]
     assert not [p for p in (tmp_path / "c").rglob("*") if p.is_file()]
+
+
+def test_resume_builds_the_table_its_folder_names_only_up_to_the_limit(cache, tmp_path):
+    """A run folder is a file read from disk: resume in a fresh cache builds its table only up to --max-table-gb."""
+    folder = tmp_path / "run"
+    assert run(*train_args(folder, cache)).exit_code == 0
+    fresh = tmp_path / "fresh"
+    args = ("resume", folder, "--generations", 3, "--workers", 1, "--cache-dir", fresh)
+    assert_one_error_line(run(*args, "--max-table-gb", 0.004), f"the run in {folder} names noise table",
+                          "larger than --max-table-gb 0.004", f"`deepga noise build --seed 123 --length {SPEC.length}")
+    assert not fresh.exists() or not [p for p in fresh.rglob("*") if p.is_file()]
+    r = run(*args, "--max-table-gb", 0.005)  # 4.2 MB: built, then the run goes on
+    assert r.exit_code == 0, r.output
+    assert table_path(fresh).exists() and "generation 3" in r.output
+
+
+def test_resume_keeps_no_table_but_the_one_its_folder_names(cache, tmp_path):
+    """config.json's recorded table identity is checked: an edited SHA-256 keeps nothing, an edited length is one line."""
+    folder = tmp_path / "run"
+    assert run(*train_args(folder, cache)).exit_code == 0
+    doc = json.loads((folder / "config.json").read_text())
+    fresh = tmp_path / "fresh"
+    (folder / "config.json").write_text(json.dumps({**doc, "noise": {**doc["noise"], "sha256": "ab" * 32}}))
+    r = run("resume", folder, "--generations", 3, "--cache-dir", fresh)
+    assert r.exit_code == 1 and r.stderr.splitlines()[-1].startswith(f"deepga: error: the run in {folder} names noise")
+    assert "none was kept; restore the files that name it" in r.stderr
+    assert not [p for p in fresh.rglob("*") if p.is_file()]
+    (folder / "config.json").write_text(json.dumps({**doc, "noise": {**doc["noise"], "length": 10**9}}))
+    assert_one_error_line(run("resume", folder, "--generations", 3, "--cache-dir", fresh),
+                          f"{folder}/config.json names noise table randn(seed=123, n=1,000,000,000)", "it was edited")

@@ -24,17 +24,28 @@ def _keep_max_table_gb(ctx, param, value):
     ctx.meta[MAX_TABLE_GB] = value
 
 
-def noise_options(f):
-    """--cache-dir and --noise-file, the two ways to point at the noise table, and --max-table-gb."""
-    f = click.option(
+def max_table_option(what: str = "the genome"):
+    """--max-table-gb: how large a missing table that `what` names deepga builds on its own."""
+    return click.option(
         "--max-table-gb",
         type=click.FloatRange(min=0),
         default=noise_mod.DEFAULT_MAX_TABLE_GB,
         show_default=True,
         expose_value=False,
         callback=_keep_max_table_gb,
-        help="Build a missing table the genome names only up to this size (GB); past it, build it with `deepga noise build`.",
-    )(f)
+        help=f"Build a missing table {what} names only up to this size (GB); past it, build it with `deepga noise build`.",
+    )
+
+
+def max_table_gb() -> float:
+    """The --max-table-gb of the command running now (its default outside one)."""
+    ctx = click.get_current_context(silent=True)
+    return ctx.meta.get(MAX_TABLE_GB, noise_mod.DEFAULT_MAX_TABLE_GB) if ctx is not None else noise_mod.DEFAULT_MAX_TABLE_GB
+
+
+def noise_options(f):
+    """--cache-dir and --noise-file, the two ways to point at the noise table, and --max-table-gb."""
+    f = max_table_option()(f)
     f = click.option(
         "--noise-file",
         type=click.Path(exists=True, dir_okay=False, path_type=Path),
@@ -67,9 +78,7 @@ def build_progress(con: Console):
 
 def open_table(identity, cache_dir, noise_file, con):
     """The table a genome names, built into the cache on first use if at most --max-table-gb."""
-    ctx = click.get_current_context(silent=True)
-    limit = ctx.meta.get(MAX_TABLE_GB, noise_mod.DEFAULT_MAX_TABLE_GB) if ctx is not None else noise_mod.DEFAULT_MAX_TABLE_GB
-    return noise_mod.open_for(identity, cache_dir, noise_file, progress=build_progress(con), max_table_gb=limit)
+    return noise_mod.open_for(identity, cache_dir, noise_file, progress=build_progress(con), max_table_gb=max_table_gb())
 
 
 def plural(n: int, word: str) -> str:

@@ -8,7 +8,7 @@ from pathlib import Path
 
 import click
 
-from deepga_cli.cli.common import build_progress, console, plural
+from deepga_cli.cli.common import build_progress, console, max_table_gb, max_table_option, plural
 from deepga_cli.cli.render import TrainDisplay
 from deepga_cli.cli.run_setup import LOG_KINDS, config_from_file, show_dry_run
 from deepga_cli.cli.stopping import StopOnSignal
@@ -212,6 +212,7 @@ def train_cmd(preset, workers, slots, device, ray_address, quiet, cache_dir, che
 @_log_option
 @click.option("--test-episodes", type=click.IntRange(0), default=None,
               help="Test episodes to score best.dga with at the end [default: as the run was started].")
+@max_table_option("the run folder")
 def resume_cmd(run_folder, frames, generations, workers, slots, device, ray_address, quiet, cache_dir,
                checkpoint_every, log_kinds, test_episodes):
     """Continue RUN_FOLDER from its last checkpoint, episode by episode (optionally with a new budget)."""
@@ -219,7 +220,8 @@ def resume_cmd(run_folder, frames, generations, workers, slots, device, ray_addr
 
     con = console(quiet)
     options = RunOptions(workers=workers, slots=slots, device=device, ray=ray_address)
-    run = run_mod.resume(run_folder, frames, generations, options, cache_dir=cache_dir, progress=build_progress(con))
+    run = run_mod.resume(run_folder, frames, generations, options, cache_dir=cache_dir, progress=build_progress(con),
+                         max_table_gb=max_table_gb())
     n = run.test_episodes if test_episodes is None else test_episodes
     tested = (run.folder / "test.json").exists()
     if not run_mod.budget_left(run):

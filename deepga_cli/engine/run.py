@@ -45,7 +45,16 @@ from deepga_cli.envs import env_info, resolve_env
 from deepga_cli.errors import CheckpointWriteError, ConfigError, RunFolderError
 from deepga_cli.genome import dga
 from deepga_cli.genome.atomic import fsync_dir, write_atomic
-from deepga_cli.genome.noise import GENERATOR, NoiseSpec, NoiseTable
+from deepga_cli.genome.noise import (
+    DEFAULT_MAX_TABLE_GB,
+    GENERATOR,
+    NoiseIdentity,
+    NoiseSpec,
+    NoiseTable,
+    cache_path,
+    check_build_size,
+    open_for,
+)
 from deepga_cli.policies.registry import build_architecture
 
 RUN_FILES = ("config.json", "log.jsonl", "elite.dga", "best.dga", "checkpoint.dga")
@@ -99,12 +108,13 @@ def run_id(config: TrainConfig) -> str:
     return hashlib.sha256(json.dumps(d, sort_keys=True).encode()).hexdigest()[:12]
 
 
-def _setup(folder: Path, config: TrainConfig, options: RunOptions, cache_dir, progress) -> Run:
+def _setup(folder: Path, config: TrainConfig, options: RunOptions, cache_dir, progress,
+           named: NoiseIdentity | None = None, max_table_gb: float | None = None) -> Run:
     check_device(options.device)
     spec = resolve_env(config.env, profile=config.profile)
     info = env_info(spec)
     arch = build_architecture(config.arch, info.obs_shape, info.n_outputs, output=info.output, init=config.init)
-    table = NoiseTable.open(NoiseSpec(GENERATOR, config.noise_seed, config.noise_length), cache_dir, progress=progress)
+    table = _open_table(folder, config, cache_dir, progress, named, max_table_gb)
     if len(table) < arch.n_params:
         raise ConfigError(
             f"--noise-length {len(table):,} is shorter than the network ({arch.n_params:,} parameters);"
@@ -152,6 +162,25 @@ def undo_failed_start(folder: Path, force: bool = False):
         raise
 
 
+def _open_table(folder: Path, config: TrainConfig, cache_dir, progress, named: NoiseIdentity | None,
+                max_table_gb: float | None) -> NoiseTable:
+    """The run's noise table. `train` builds the table its options ask for (max_table_gb None); `resume`
+    opens the one the run folder names (`named`, from config.json), building it only up to
+    `max_table_gb` and keeping it only if it is that table: a folder is a file read from disk."""
+    spec = NoiseSpec(GENERATOR, config.noise_seed, config.noise_length)
+    if named is not None and named.spec != spec:
+        raise RunFolderError(f"{folder}/config.json names noise table {named.short()} under \"noise\", but its config"
+                             f" trains on {spec.short()}; it was edited: restore it, or start a new run")
+    if max_table_gb is None:
+        return NoiseTable.open(spec, cache_dir, progress=progress)
+    by = f"the run in {folder}"
+    if named is not None:
+        return open_for(named, cache_dir, progress=progress, max_table_gb=max_table_gb, named_by=by)
+    if not cache_path(spec, cache_dir).exists():
+        check_build_size(spec, max_table_gb, cache_path(spec, cache_dir), by)
+    return NoiseTable.open(spec, cache_dir, progress=progress)
+
+
 def start(folder, config: TrainConfig, options: RunOptions = RunOptions(), force: bool = False,
           cache_dir=None, progress=None, test_episodes: int = 0) -> Run:
     """Create a run folder (refusing an existing run unless `force`) and return the run."""
@@ -197,12 +226,16 @@ def _write_config(run: Run) -> None:
 
 
 def resume(folder, frames: int | None = None, generations: int | None = None, options: RunOptions | None = None,
-           cache_dir=None, progress=None) -> Run:
-    """Open a run folder at its last checkpoint; `frames`/`generations` replace the budget."""
+           cache_dir=None, progress=None, max_table_gb: float | None = DEFAULT_MAX_TABLE_GB) -> Run:
+    """Open a run folder at its last checkpoint; `frames`/`generations` replace the budget.
+
+    A missing noise table the folder names is built only up to `max_table_gb` (None: no limit).
+    """
     folder = Path(folder)
     try:
         doc = json.loads((folder / "config.json").read_text())
         config = TrainConfig.from_json(doc["config"])
+        named = NoiseIdentity.from_json(doc["noise"]) if "noise" in doc else None
     except FileNotFoundError:
         raise RunFolderError(f"{folder} is not a run folder (no config.json); start one with `deepga train --out {folder}`") from None
     except (ValueError, KeyError, TypeError) as e:
@@ -216,7 +249,7 @@ def resume(folder, frames: int | None = None, generations: int | None = None, op
     if options is None:
         o = doc.get("options", {})
         options = RunOptions(workers=o.get("workers", 0), slots=o.get("slots", 16), device=o.get("device", "cpu"))
-    run = _setup(folder, config, options, cache_dir, progress)
+    run = _setup(folder, config, options, cache_dir, progress, named, max_table_gb)
     run.test_episodes = int(doc.get("test_episodes", 0))
     ckpt = folder / "checkpoint.dga"
     if ckpt.exists():

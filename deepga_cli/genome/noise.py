@@ -153,7 +153,7 @@ def _meta_bytes(identity: NoiseIdentity, probe_sha256: str, digests: bytes, bloc
 
 
 def build(spec: NoiseSpec, path: Path, progress: Progress | None = None, expect: NoiseIdentity | None = None,
-          block_bytes: int | None = None) -> NoiseIdentity:
+          block_bytes: int | None = None, named_by: str = "the genome") -> NoiseIdentity:
     """Write the table to `path` (and its ``.json``) atomically, hashing as it goes.
 
     With `expect` (the identity a genome names) nothing is kept unless the
@@ -182,10 +182,11 @@ def build(spec: NoiseSpec, path: Path, progress: Progress | None = None, expect:
             os.fsync(f.fileno())
         identity = NoiseIdentity(spec.generator, spec.seed, spec.length, h.hexdigest())
         if expect is not None and identity != expect:
+            remedy = "pass that table with --noise-file" if named_by == "the genome" else "restore the files that name it"
             raise NoiseTableMismatchError(
-                f"the genome names noise table {expect.short()}, but deepga's {spec.short()} has"
-                f" sha256:{identity.sha256[:12]}: the genome was made with a table deepga cannot build, so none"
-                " was kept; pass that table with --noise-file"
+                f"{named_by} names noise table {expect.short()}, but deepga's {spec.short()} has"
+                f" sha256:{identity.sha256[:12]}: it was made with a table deepga cannot build, so none"
+                f" was kept; {remedy}"
             )
         meta = _meta_bytes(identity, probe_hash(Path(tmp), spec.length * 4), blocks.digests(), block_bytes)
         write_atomic(path.with_suffix(".json"), meta)
@@ -471,19 +472,21 @@ def verify_file(path: Path, progress: Progress | None = None) -> tuple[NoiseIden
     return identity, True
 
 
-def check_build_size(spec: NoiseSpec, max_table_gb: float | None, path: Path | None = None) -> None:
+def check_build_size(spec: NoiseSpec, max_table_gb: float | None, path: Path | None = None,
+                     named_by: str = "the genome") -> None:
     """Raise NoiseTableTooLargeError if `spec`'s table (to be built at `path`) exceeds `max_table_gb` (None: no limit)."""
     if max_table_gb is not None and spec.length * 4 > max_table_gb * 1e9:
         raise NoiseTableTooLargeError(
-            f"the genome names noise table {spec.short()}, {spec.length * 4 / 1e9:.3g} GB, larger than"
+            f"{named_by} names noise table {spec.short()}, {spec.length * 4 / 1e9:.3g} GB, larger than"
             f" --max-table-gb {max_table_gb:g}, so deepga does not build it on its own; build it deliberately with"
             f" `{noise_command('build', spec, path)}` (or raise --max-table-gb)"
         )
 
 
 def open_for(identity: NoiseIdentity, cache_dir: Path | None = None, noise_file: Path | None = None,
-             progress: Progress | None = None, max_table_gb: float | None = DEFAULT_MAX_TABLE_GB) -> NoiseTable:
-    """The table a genome names: from `noise_file` if given, else the cache.
+             progress: Progress | None = None, max_table_gb: float | None = DEFAULT_MAX_TABLE_GB,
+             named_by: str = "the genome") -> NoiseTable:
+    """The table a genome (or a run, `named_by`) names: from `noise_file` if given, else the cache.
 
     A missing cached table is built first if it is at most `max_table_gb`,
     and kept only if it is the table `identity` names.
@@ -494,8 +497,8 @@ def open_for(identity: NoiseIdentity, cache_dir: Path | None = None, noise_file:
         spec = identity.spec
         path = cache_path(spec, cache_dir)
         if not path.exists():
-            check_build_size(spec, max_table_gb, path)
-            build(spec, path, progress, expect=identity)
+            check_build_size(spec, max_table_gb, path, named_by)
+            build(spec, path, progress, expect=identity, named_by=named_by)
         table = NoiseTable.open(spec, cache_dir, build_missing=False)
     table.require(identity)
     return table
