@@ -6,15 +6,18 @@ individual (a training episode's shape):
 
 - the whole forward: `BatchedPolicy` with K individuals in play (K = 1, 2
   and the machine's calibrated choice, `deepga_cli.policies.calibrate`),
-  uint8 frames in, actions out; against `module_from_flat`'s ordinary
+  uint8 frames in, actions out, with the kernel a genome's only episode
+  takes (`vector=True`: a matrix-vector product per observation) and, for
+  K = 1, the one episodes of a genome played together take (`vector=False`:
+  a matrix product of at least 2 rows); against `module_from_flat`'s ordinary
   `nn.Module` with batch 1, the frame scaled to float first, as the naive
   baseline of benchmarks/throughput.py runs it;
 - layer by layer: each conv as deepga runs it (NHWC im2col + one MKL GEMM per
   individual) against `nn.Conv2d` (the backend torch picks for it is
   printed: oneDNN "Mkldnn" or its own im2col "Slow2d"), and the big dense
-  layer as deepga runs it (a GEMM of 2 rows: one row alone takes MKL's
-  matrix-vector path, whose bits differ from the same row among others) against
-  `nn.Linear` with batch 1 (that matrix-vector path);
+  layer both ways deepga runs it (one row: MKL's matrix-vector path; a GEMM
+  of 2 rows, whose bits differ) against `nn.Linear` with batch 1 (the
+  matrix-vector path, on the transposed weight);
 - the bits: deepga's outputs are the same whatever K (checked here), while
   the plain module's differ from them in the last bits (a different kernel:
   printed, not a failure);
@@ -101,15 +104,19 @@ def whole(arch, rounds: int, seconds: float, rows: int) -> list[tuple[str, float
     policy = BatchedPolicy(arch)
     net = module_from_flat(arch, weights[0].numpy())
     with torch.inference_mode():
-        outs = {k: policy(weights[:k], frames[:k]) for k in ks}
+        outs = {k: policy(weights[:k], frames[:k], vector=True) for k in ks}
         same = all(torch.equal(outs[k], outs[max(ks)][:k]) for k in ks)
         module_out = net(frames[0].float().div_(255.0))
-        methods = {f"deepga, {k} individual{'s' if k > 1 else ''} in play": (lambda k=k: policy.act(weights[:k], frames[:k]))
-                   for k in ks}
+        methods = {f"deepga, {k} individual{'s' if k > 1 else ''} in play":
+                   (lambda k=k: policy.act(weights[:k], frames[:k], vector=True)) for k in ks}
+        methods["deepga, 1 individual, matrix kernel (several episodes)"] = \
+            lambda: policy.act(weights[:1], frames[:1], vector=False)
+        eight = frames[:1].expand(1, 8, *arch.input_shape).contiguous()
+        methods["deepga, 8 episodes of 1 individual, matrix kernel"] = lambda: policy.act(weights[:1], eight)
         methods["plain nn.Module, batch 1"] = lambda: int(net(frames[0].float().div_(255.0)).argmax())
         best = timed(methods, rounds, seconds)
-    per = [(name, s / (int(name.split(", ")[1].split()[0]) if name.startswith("deepga") else 1))
-           for name, s in best.items()]
+    per = [(name + (" (per episode)" if "8 episodes" in name else ""),
+            s / (int(name.split(", ")[1].split()[0]) if name.startswith("deepga") else 1)) for name, s in best.items()]
     print(f"  bits: deepga's outputs identical for K = {ks}: {same}; the plain module's identical to deepga's:"
           f" {torch.equal(module_out, outs[1][0])} (max difference {(module_out - outs[1][0]).abs().max():.1e})")
     return per
@@ -139,14 +146,17 @@ def layers(arch, rounds: int, seconds: float) -> list[tuple[str, float, float, s
                 nxt, nxm = torch.relu(mine()), torch.relu(theirs())
                 label = f"{name} {step.kernel}x{step.kernel}/{step.stride}"
             else:
-                flat = x.reshape(K, 1, -1)
+                flat = x.reshape(K, 1, -1).contiguous()
                 two = flat.expand(K, 2, flat.shape[2]).contiguous()
-                mine = (lambda two=two, w=w, b=b, step=step: torch.baddbmm(b, two, w.view(K, *step.w_shape)))
+                matrix = (lambda two=two, w=w, b=b, step=step: torch.baddbmm(b, two, w.view(K, *step.w_shape)))
+                mine = (lambda flat=flat, w=w, b=b, step=step: torch.baddbmm(b, flat, w.view(K, *step.w_shape)))
                 xm = xm.permute(0, 2, 3, 1).flatten(1) if xm.dim() == 4 else xm
                 theirs = (lambda xm=xm, layer=layer: layer(xm))
                 kernel = "GEMV (1 row)"
-                nxt, nxm = mine()[:, :1], theirs()
+                nxt, nxm = mine(), theirs()
                 label = f"{name} {step.w_shape[0]}x{step.w_shape[1]}"
+                best = timed({"matrix": matrix}, rounds, seconds)
+                rows.append((label + ", 2-row GEMM (several episodes)", best["matrix"] / K, float("nan"), ""))
             best = timed({"mine": mine, "theirs": theirs}, rounds, seconds)
             rows.append((label, best["mine"] / K, best["theirs"], kernel))
             x, xm = nxt, nxm
@@ -172,14 +182,17 @@ def main() -> None:
         module = dict(per)["plain nn.Module, batch 1"]
         big = torch.ones(arch.n_params)
         stream = timed({"read": big.sum}, args.rounds, args.seconds)["read"]
-        print(f"  {'whole forward, per individual':40s} {'CPU us':>8s} {'module / this':>14s}")
+        print(f"  {'whole forward, per individual':56s} {'CPU us':>8s} {'module / this':>14s}")
         for name, s in per:
-            print(f"  {name:40s} {s * 1e6:8.0f} {module / s:14.2f}")
-        print(f"  {'floor: read the weights once (sum)':40s} {stream * 1e6:8.0f}")
-        print(f"  {'layer (deepga K = 2, per individual)':40s} {'deepga us':>9s} {'module us':>9s} {'module / deepga':>15s}"
+            print(f"  {name:56s} {s * 1e6:8.0f} {module / s:14.2f}")
+        print(f"  {'floor: read the weights once (sum)':56s} {stream * 1e6:8.0f}")
+        print(f"  {'layer (deepga K = 2, per individual)':56s} {'deepga us':>9s} {'module us':>9s} {'module / deepga':>15s}"
               f"  module's kernel")
         for label, mine, theirs, kernel in layers(arch, args.rounds, args.seconds):
-            print(f"  {label:40s} {mine * 1e6:9.0f} {theirs * 1e6:9.0f} {theirs / mine:15.2f}  {kernel}")
+            if theirs != theirs:  # NaN: a deepga-only row
+                print(f"  {label:56s} {mine * 1e6:9.0f}")
+                continue
+            print(f"  {label:56s} {mine * 1e6:9.0f} {theirs * 1e6:9.0f} {theirs / mine:15.2f}  {kernel}")
     print(f"\nload average after {os.getloadavg()[0]:.2f}; CPU steal during the run {_steal(ticks)}")
 
 

@@ -169,10 +169,11 @@ def _forward_worker(n_outputs: int, rows: int, m: int, seconds: float, seed: int
     weights = (torch.randn(rows, policy.n_params, generator=gen) * 0.01).to(device)
     obs = torch.randint(0, 256, (rows, m, 84, 84, 4), generator=gen, dtype=torch.uint8)
     with torch.inference_mode():  # uint8 frames go in as the worker passes them (the net scales its patches)
-        policy.act(weights, obs.to(device)).cpu()  # warm-up
+        vector = m == 1  # a genome's only episode: the matrix-vector kernel; several: one matrix product
+        policy.act(weights, obs.to(device), vector=vector).cpu()  # warm-up
         n, t0, cpu0 = 0, time.perf_counter(), time.process_time()
         while time.perf_counter() - t0 < seconds:
-            policy.act(weights, obs.to(device)).cpu()  # input upload and action download included
+            policy.act(weights, obs.to(device), vector=vector).cpu()  # input upload and action download included
             n += rows * m
     return n, time.perf_counter() - t0, time.process_time() - cpu0
 

@@ -281,3 +281,27 @@ def test_env_without_render_cannot_be_recorded(tmp_path):
     with pytest.raises(record.RecordError, match="cannot be recorded"):
         record.record_episode(net, spec, tmp_path / "x.gif", max_frames=100)
     assert list(tmp_path.iterdir()) == []
+
+
+@pytest.mark.parametrize("episodes", [1, 3])
+def test_the_recorded_episode_is_the_evaluations_episode_0_with_either_kernel(tmp_path, noise_cache, episodes):
+    """A Hard Maze return is a float sum of continuous moves, so it shows the dense kernel's last bits: the
+    video of `eval --episodes N --record` replays episode 0 with the kernel that N episodes take."""
+    from deepga_cli.policies.registry import mlp_small
+
+    table = NoiseTable.open(NoiseSpec(length=1 << 22), cache_dir=noise_cache)
+    spec = resolve_env("HardMaze")
+    arch = mlp_small(env_info(spec).obs_shape, env_info(spec).n_outputs)
+    gf = dga.GenomeFile(Genome(321, (4000,), (0.05,)), table.identity, arch, {"id": spec.id, "profile": spec.profile})
+    dga.write(tmp_path / "m.dga", gf)
+    r = invoke(noise_cache, tmp_path / "m.dga", "--episodes", episodes, "--max-frames", 120, "--workers", 1, "--json",
+               "--record", tmp_path / "m.gif")
+    assert r.exit_code == 0, r.output
+    s = json.loads(r.stdout)
+    assert s["record"]["score"] == s["scores"][0] and s["record"]["frames"] == s["episode_frames"][0]
+    one = ev.evaluate(gf, table, 1, max_frames=120).scores[0]
+    several = ev.evaluate(gf, table, 3, max_frames=120).scores[0]
+    from deepga_cli.policies.torch_net import BatchedPolicy
+
+    if BatchedPolicy(arch).shared_rows(2) >= 2:  # several episodes take the matrix kernel on this machine
+        assert one != several  # the two kernels' last bits: else this test could not fail

@@ -104,13 +104,14 @@ ARCHS = [atari_large(), nature_dqn(), mlp(), conv_tiny()]  # conv-tiny: kernel =
 # --- correctness ------------------------------------------------------------------------
 
 
+@pytest.mark.parametrize("vector", [False, True], ids=["matrix", "vector"])
 @pytest.mark.parametrize("arch", ARCHS, ids=lambda a: a.name)
-def test_matches_numpy_reference(arch):
+def test_matches_numpy_reference(arch, vector):
     rng = np.random.default_rng(0)
     K, M = 2, 2
     thetas = np.stack([random_theta(arch, rng) for _ in range(K)])
     obs = random_obs(arch, rng, K, M)
-    got = BatchedPolicy(arch).forward(torch.from_numpy(thetas), torch.from_numpy(obs)).numpy()
+    got = BatchedPolicy(arch).forward(torch.from_numpy(thetas), torch.from_numpy(obs), vector=vector).numpy()
     want = np.array([[ref_forward(arch, thetas[k], obs[k, m]) for m in range(M)] for k in range(K)])
     assert got.shape == (K, M, arch.n_outputs) and got.dtype == np.float32
     assert np.abs(want).max() > 0.1  # the comparison is not between near-zeros
@@ -290,6 +291,25 @@ def test_bad_inputs_raise_typed_errors():
         module_from_flat(arch, np.zeros(5, np.float32))
 
 
+@pytest.mark.parametrize("arch", ARCHS, ids=lambda a: a.name)
+def test_the_vector_kernel_gives_an_observation_the_bits_it_gets_alone(arch):
+    """Invariant 2 for the matrix-vector kernel (a genome's only episode): whatever individuals, in whatever
+    order, and whatever other observations of its own share the call, an observation's outputs are the same bits."""
+    rng = np.random.default_rng(3)
+    K, M = 5, 3
+    w = torch.from_numpy(np.stack([random_theta(arch, rng) for _ in range(K)]))
+    x = torch.from_numpy(random_obs(arch, rng, K, M))
+    policy = BatchedPolicy(arch)
+    full = policy.forward(w, x, vector=True)
+    for k in range(K):
+        for m in range(M):
+            one = policy.forward(w[k : k + 1], x[k : k + 1, m : m + 1], vector=True)
+            assert torch.equal(one, full[k : k + 1, m : m + 1])
+    perm = torch.tensor([3, 0, 4, 2, 1])
+    assert torch.equal(policy.forward(w[perm], x[perm, :1], vector=True), full[perm, :1])
+    torch.testing.assert_close(full, policy.forward(w, x), rtol=1e-4, atol=1e-5)  # the other kernel: close, not equal
+
+
 @pytest.mark.parametrize("threads", [1, 2])
 def test_one_individual_alone_gets_the_bits_it_gets_in_a_batch(threads):
     """An episode must not depend on what else is in play: K = 1 takes torch's other GEMM path unless padded."""
@@ -335,7 +355,8 @@ def _same_padded_conv() -> Architecture:
 
 @pytest.mark.parametrize("arch", [conv_tiny(), build_architecture("conv-small", (84, 84, 4), 2), _same_padded_conv()],
                          ids=lambda a: a.name)
-def test_background_forward_is_the_dense_forward_bit_for_bit(arch):
+@pytest.mark.parametrize("vector", [False, True], ids=["matrix", "vector"])
+def test_background_forward_is_the_dense_forward_bit_for_bit(arch, vector):
     from deepga_cli.envs.maze import MazeSlots
 
     n = 6
@@ -355,15 +376,17 @@ def test_background_forward_is_the_dense_forward_bit_for_bit(arch):
                 obs = slots._observations()
             x = torch.from_numpy(obs)
             fg = slots.foreground(np.arange(n))
-            want = dense.act(w, x.view(n, 1, 84, 84, 4))
-            assert torch.equal(sparse.act(w, x.view(n, 1, 84, 84, 4), foreground=fg, base=base), want)
-            assert torch.equal(sparse.act(w, x.view(n, 1, 84, 84, 4), foreground=fg), want)  # base computed
+            want = dense.act(w, x.view(n, 1, 84, 84, 4), vector=vector)
+            assert torch.equal(sparse.act(w, x.view(n, 1, 84, 84, 4), vector=vector, foreground=fg, base=base), want)
+            assert torch.equal(sparse.act(w, x.view(n, 1, 84, 84, 4), vector=vector, foreground=fg), want)  # base computed
             # three individuals with two observations each (episodes sharing a row), and one alone
-            pairs = dense.act(w[:3], x.view(3, 2, 84, 84, 4))
-            assert torch.equal(sparse.act(w[:3], x.view(3, 2, 84, 84, 4), foreground=fg, base=base[:3]), pairs)
+            pairs = dense.act(w[:3], x.view(3, 2, 84, 84, 4), vector=vector)
+            assert torch.equal(sparse.act(w[:3], x.view(3, 2, 84, 84, 4), vector=vector, foreground=fg, base=base[:3]),
+                               pairs)
             i, *box = fg
             one = [b[i == 2] for b in box]
-            got = sparse.act(w[2:3], x[2:3].view(1, 1, 84, 84, 4), foreground=(i[i == 2] * 0, *one), base=base[2:3])
+            got = sparse.act(w[2:3], x[2:3].view(1, 1, 84, 84, 4), vector=vector, foreground=(i[i == 2] * 0, *one),
+                             base=base[2:3])
             assert torch.equal(got, want[2:3])
             obs, *_ = slots.step(rng.uniform(-0.7, 0.7, (n, 2)))
     assert torch.equal(base, kept)  # the caller's base is never written

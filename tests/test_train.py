@@ -92,6 +92,19 @@ def test_resume_equals_straight(straight, tmp_path, noise_cache):
     assert files(part) == files(folder)
 
 
+def test_resume_refuses_a_run_whose_results_an_older_deepga_computed(tmp_path, noise_cache):
+    """A run id names what a run computes; a run of the results before the matrix-vector kernel (results 1)
+    is refused in one line, not continued with other numerics."""
+    part = tmp_path / "old"
+    train(part, TINY.replace(generations=1), cache_dir=noise_cache)
+    doc = json.loads((part / "config.json").read_text())
+    config = TrainConfig.from_json(doc["config"])
+    assert doc["run_id"] == run_mod.run_id(config) != run_mod.run_id(config, results=1)
+    (part / "config.json").write_text(json.dumps({**doc, "run_id": run_mod.run_id(config, results=1)}))
+    with pytest.raises(RunFolderError, match="whose results differ from this version's .* cannot be continued exactly"):
+        run_mod.resume(part, generations=2, options=RunOptions(workers=1, slots=4), cache_dir=noise_cache)
+
+
 def test_resume_when_done_does_nothing(straight, noise_cache):
     folder, _ = straight
     before = files(folder)

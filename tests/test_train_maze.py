@@ -74,7 +74,13 @@ def test_cli_train_ns_then_eval_decode_and_plot_maze(tmp_path, noise_cache):
                             "--cache-dir", str(noise_cache)])
     assert r.exit_code == 0, r.output
     summary = json.loads(r.output[r.output.index("{"):])
-    assert summary["scores"] == [best, best]  # deterministic: what training measured
+    # deterministic: what the training's test episodes measured (2 episodes: the matrix kernel), and, to the
+    # last bits of the other dense kernel, what its population episode measured (1 episode: matrix-vector)
+    assert summary["scores"] == json.loads((out / "test.json").read_text())["scores"]
+    assert summary["scores"] == pytest.approx([best, best], rel=1e-6)
+    r = runner.invoke(cli, ["eval", str(out / "best.dga"), "--episodes", "1", "--json", "--workers", "1",
+                            "--cache-dir", str(noise_cache)])
+    assert json.loads(r.output[r.output.index("{"):])["scores"] == [best]  # exactly, with the kernel of 1 episode
     r = runner.invoke(cli, ["decode", str(out / "best.dga"), "-o", str(tmp_path / "net.h5"), "--cache-dir", str(noise_cache)])
     assert r.exit_code == 0, r.output
     r = runner.invoke(cli, ["eval", str(tmp_path / "net.h5"), "--episodes", "1", "--json", "--workers", "1"])

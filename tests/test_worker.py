@@ -23,10 +23,11 @@ def table(noise_cache):
 
 
 def episodes(genomes_and_counts, seed0=100):
-    """Episodes in task order, as the evaluators queue them: every genome's episodes one after another."""
+    """Episodes in task order, as the evaluators queue them: every genome's episodes one after another
+    (a genome's only episode takes the matrix-vector kernel, several share rows: `Episode.several`)."""
     out = []
     for t, (genome, n) in enumerate(genomes_and_counts):
-        out += [Episode((t, e), genome, seed0 + 10 * t + e) for e in range(n)]
+        out += [Episode((t, e), genome, seed0 + 10 * t + e, n > 1) for e in range(n)]
     return out
 
 
@@ -190,3 +191,20 @@ def test_a_small_phase_is_spread_over_all_workers(table):
         assert procs.played == [3, 3]
     finally:
         procs.close()
+
+
+def test_several_episodes_take_the_vector_kernel_where_rows_cannot_share(table, monkeypatch):
+    """Where two GEMM rows do not each get their bits alone (MKL's AVX2 path), several episodes of a genome
+    take the vector kernel of a genome's only episode: the same outcomes as single episodes, bit for bit."""
+    spec = resolve_env("HardMaze")  # a return sums continuous moves: it shows the kernels' last bits
+    arch = mlp_small(env_info(spec).obs_shape, env_info(spec).n_outputs)
+    genome = Genome(5, (700,), (0.05,))
+    single = [Episode(("one", e), genome, 40 + e, False) for e in range(3)]
+    several = [Episode(("one", e), genome, 40 + e, True) for e in range(3)]
+    alone, _ = play(spec, arch, table, single, n_slots=4)
+    together, counts = play(spec, arch, table, several, n_slots=4)
+    assert counts["rows"] < counts["observations"]  # here rows share: the matrix kernel ...
+    assert together != alone  # ... whose last bits differ from the vector kernel's
+    monkeypatch.setattr(BatchedPolicy, "shared_rows", lambda self, limit: 1)
+    unshared, counts = play(spec, arch, table, several, n_slots=4)
+    assert unshared == alone and counts["rows"] == counts["observations"]

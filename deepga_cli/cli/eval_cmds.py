@@ -100,7 +100,8 @@ def eval_cmd(genome, episodes, seed, max_frames, workers, slots, device, video, 
     rec = None
     if video is not None:
         con.print(f"recording episode 0 to {video} ...")
-        rec = record.record_episode(net or ev.decode_net(gf, table), spec, video, seed=seed, max_frames=max_frames)
+        rec = record.record_episode(net or ev.decode_net(gf, table), spec, video, seed=seed, max_frames=max_frames,
+                                    episodes=episodes)
     kw = dict(seed=seed, max_frames=max_frames, workers=workers, slots=slots, device=device)
     with episode_progress(not as_json) as progress:
         if source == "h5":

@@ -177,7 +177,7 @@ def _play(setup: WorkerSetup, player, parents, table, episodes: int, seed: int, 
           progress: Progress | None) -> Scores:
     """Stream the test episodes of `player` (a genome or fixed weights) through an evaluator, in episode order."""
     n_workers = min(workers or default_workers(), episodes)
-    items = [Episode(i, player, s) for i, s in enumerate(eval_seeds(seed, episodes))]
+    items = [Episode(i, player, s, episodes > 1) for i, s in enumerate(eval_seeds(seed, episodes))]
     results: dict[int, tuple[float, int]] = {}
     if progress is not None:
         progress(0, episodes)

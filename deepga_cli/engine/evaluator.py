@@ -56,8 +56,9 @@ def episodes_of(tasks: list[Task], phase: int | None = None) -> list[Episode]:
     """One work item per episode of `tasks`, keyed ``(task, episode)`` (or ``(phase, task, episode)``)."""
     out = []
     for t, task in enumerate(tasks):
+        several = len(task.seeds) > 1
         for e, seed in enumerate(task.seeds):
-            out.append(Episode((t, e) if phase is None else (phase, t, e), task.genome, seed))
+            out.append(Episode((t, e) if phase is None else (phase, t, e), task.genome, seed, several))
     return out
 
 
@@ -186,8 +187,8 @@ def _worker_main(wid: int, ppid: int, setup: WorkerSetup, ctrl, tasks_q, results
             runner.set_parents(parents)
 
             def episode(item):
-                k, g, s = item
-                return Episode(k, decode_wire(g, parents, setup.weights), s)
+                k, g, s, several = item
+                return Episode(k, decode_wire(g, parents, setup.weights), s, several)
 
             def more():
                 chunk = tasks_q.get()

@@ -152,7 +152,8 @@ class Player:
     def play(self, generation: int, chunk: list) -> list:
         if generation != self.generation:  # cannot happen with in-order actor tasks; guard all the same
             raise RuntimeError(f"chunk of generation {generation} reached an actor at generation {self.generation}")
-        return list(self.runner.run([Episode(k, decode_wire(g, self.parents, self.weights), s) for k, g, s in chunk]))
+        return list(self.runner.run([Episode(k, decode_wire(g, self.parents, self.weights), s, several)
+                                     for k, g, s, several in chunk]))
 
 
 class _Actor:

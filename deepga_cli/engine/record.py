@@ -221,8 +221,8 @@ def _video(path: Path, fps: float):
 
 
 def record_episode(net: Net, spec: EnvSpec, path, seed: int = 0, max_frames: int = TEST_MAX_FRAMES,
-                   device: str = "cpu") -> Recording:
-    """Play test episode 0 of `deepga eval --seed seed` with `net` and write it as a video.
+                   device: str = "cpu", episodes: int = 1) -> Recording:
+    """Play test episode 0 of `deepga eval --seed seed --episodes episodes` with `net` and write it as a video.
 
     Args:
         net: the weights (`evaluate.decode_net` or `evaluate.load_net`).
@@ -230,6 +230,8 @@ def record_episode(net: Net, spec: EnvSpec, path, seed: int = 0, max_frames: int
         path: the video, .gif or .mp4; replaced atomically.
         seed: the evaluation's seed: the episode is seeded as its episode 0.
         max_frames: the episode cap in game frames.
+        episodes: the evaluation's episodes: one, or several (which take the other dense kernel,
+            `Episode.several`), so the video is that evaluation's episode 0 exactly.
 
     Returns:
         The episode's score and frames (those of the evaluation's episode 0) and the video's length.
@@ -250,7 +252,8 @@ def record_episode(net: Net, spec: EnvSpec, path, seed: int = 0, max_frames: int
                                   f" ({type(slots).__name__}) have no render(slot); evaluate without --record")
             fps = frames_per_second(spec, slots)
             with _video(path, fps) as writer:
-                ((_, score, frames, _),) = evaluator.play([Episode(0, setup.weights, eval_seeds(seed, 1)[0])], [])
+                episode = Episode(0, setup.weights, eval_seeds(seed, 1)[0], episodes > 1)
+                ((_, score, frames, _),) = evaluator.play([episode], [])
             return Recording(path, score, frames, writer.count, fps)
         finally:
             evaluator.close()

@@ -101,10 +101,18 @@ class Run:
 _LATER_FIELDS = {"novelty_k": 25, "archive_p": 0.01, "seed_mode": "plain", "obs_norm_policies": 0}
 
 
-def run_id(config: TrainConfig) -> str:
+# What a run computes from its config, beyond the config: bumped when deepga's results change on purpose
+# (CHANGELOG), so a run of one version is never continued by another. 2: a genome's only episode takes
+# the matrix-vector kernel (BatchedPolicy.forward, vector=True). 1 is left out of the id (older runs keep theirs).
+RESULTS = 2
+
+
+def run_id(config: TrainConfig, results: int = RESULTS) -> str:
     """A run's name derived from what it computes, budget aside (so identical runs write identical files)."""
     d = {k: v for k, v in config.to_json().items()
          if k not in ("frames", "generations") and not (k in _LATER_FIELDS and v == _LATER_FIELDS[k])}
+    if results > 1:
+        d["results"] = results
     return hashlib.sha256(json.dumps(d, sort_keys=True).encode()).hexdigest()[:12]
 
 
@@ -249,6 +257,10 @@ def resume(folder, frames: int | None = None, generations: int | None = None, op
     if options is None:
         o = doc.get("options", {})
         options = RunOptions(workers=o.get("workers", 0), slots=o.get("slots", 16), device=o.get("device", "cpu"))
+    if doc.get("run_id") != run_id(config) and doc.get("run_id") in [run_id(config, r) for r in range(1, RESULTS)]:
+        raise RunFolderError(f"{folder} was trained by deepga {doc.get('deepga', '0.1.0')}, whose results differ from"
+                             " this version's (CHANGELOG: a genome's only episode now takes the matrix-vector kernel),"
+                             " so it cannot be continued exactly; start a new run, or resume it with that version")
     run = _setup(folder, config, options, cache_dir, progress, named, max_table_gb)
     run.test_episodes = int(doc.get("test_episodes", 0))
     ckpt = folder / "checkpoint.dga"

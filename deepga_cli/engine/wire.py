@@ -2,7 +2,8 @@
 
 Only seeds travel (docs/design.md, invariant 3). Per generation the parents go
 once to each worker as seed lists; then every episode travels as one item
-``(key, genome code, reset seed)``, where the genome code is
+``(key, genome code, reset seed, several)`` (`several`: one of several episodes
+of its genome, `Episode.several`), where the genome code is
 
 - ``("=", i)``: parent i itself (the elite, re-evaluated candidates);
 - ``("+", i, offset, sigma)``: one mutation of parent i (an offspring);
@@ -52,6 +53,6 @@ def decode_wire(msg: tuple, parents: list[Genome], weights: np.ndarray | None = 
 
 
 def encode_items(episodes, parents: list[Genome]) -> tuple[list, list]:
-    """(wire parents, wire items) of `episodes` (objects with key, genome, seed)."""
+    """(wire parents, wire items) of `episodes` (objects with key, genome, seed, several)."""
     index = {g: i for i, g in enumerate(parents)}
-    return [encode(g, {}) for g in parents], [(e.key, encode(e.genome, index), e.seed) for e in episodes]
+    return [encode(g, {}) for g in parents], [(e.key, encode(e.genome, index), e.seed, e.several) for e in episodes]

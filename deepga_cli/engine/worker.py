@@ -35,6 +35,12 @@ class Episode:
     key: object  # e.g. (task index, episode index)
     genome: Genome | np.ndarray  # a genome, or fixed float32 weights (`deepga eval net.h5`)
     seed: int
+    # One of several episodes its genome plays in this evaluation (elite re-evaluation, `deepga eval
+    # --episodes 30`): such episodes share a weight row and a matrix product, where this machine's GEMM lets
+    # rows share (EpisodeRunner.matrix), else they take the matrix-vector kernel of a genome's only episode
+    # (BatchedPolicy.forward, vector=True). A property of the task, never of the scheduling, so an outcome
+    # depends on its genome, its seed and this alone (docs/design.md, invariant 2).
+    several: bool = False
 
 def check_device(device: str) -> None:
     """A ConfigError unless torch can run forward passes on `device` ("cpu" always can)."""
@@ -83,13 +89,21 @@ def _same(a, b) -> bool:
     return a is b or (type(a) is type(b) and a == b)
 
 
+def _runs(flags: list[bool]) -> list[tuple[int, int]]:
+    """[a, b) ranges of equal consecutive flags: the forwards of one kernel each (usually one range)."""
+    cuts = [i for i in range(1, len(flags)) if flags[i] != flags[i - 1]]
+    return list(zip([0] + cuts, cuts + [len(flags)]))
+
+
 class _Lane:
     """Env slots and the weight rows of the individuals playing in them: one forward and one env step per turn.
 
     A weight row is one individual in play, with up to `group` env slots:
-    episodes of the same genome (elite re-evaluation, a fitness averaged over
-    episodes, `deepga eval`) share a row, so one forward reads its weights
-    once for all of them. A forward covers all rows with M = the largest
+    episodes of the same genome that are `Episode.several` (elite
+    re-evaluation, a fitness averaged over episodes, `deepga eval`) share a
+    row, so one forward reads its weights once for all of them; a genome's
+    only episode has a row to itself and the vector kernel (rows of the two
+    kernels are forwarded in separate calls). A forward covers all rows with M = the largest
     row's slot count (a smaller row repeats one of its observations; those
     outputs are dropped); `BatchedPolicy.shared_rows` guarantees an
     observation gets the same bits whatever M, so grouping never changes an
@@ -114,6 +128,7 @@ class _Lane:
         self.free = list(range(n_slots - 1, -1, -1))  # env slots without an episode
         self.row_slots: list[list[int]] = []  # row -> its env slots in play
         self.row_id: list = []  # row -> identity of its genome (to join episodes of the same genome)
+        self.row_several: list[bool] = []  # row -> its episodes are `Episode.several` (else: one, the vector kernel)
         self.key = [None] * n_slots  # env slot -> result key
         self.ret = np.zeros(n_slots, dtype=np.float64)
         self.frames = np.zeros(n_slots, dtype=np.int64)
@@ -149,8 +164,9 @@ class _Lane:
         while self.free and pending:
             ep = pending[0]
             ident = _identity(ep.genome)
-            row = next((r for r in range(len(self.row_slots)) if len(self.row_slots[r]) < group
-                        and _same(self.row_id[r], ident)), None) if group > 1 else None
+            several = ep.several and self.runner.matrix
+            row = next((r for r in range(len(self.row_slots)) if len(self.row_slots[r]) < group and self.row_several[r]
+                        and _same(self.row_id[r], ident)), None) if group > 1 and several else None
             if row is None and len(self.row_slots) >= self.runner.max_rows:
                 break  # as many individuals in play as their weights may take (`play_rows`)
             pending.popleft()
@@ -159,6 +175,7 @@ class _Lane:
                 self._load(len(self.row_slots), ep.genome)
                 self.row_slots.append([slot])
                 self.row_id.append(ident)
+                self.row_several.append(several)
             else:
                 self.row_slots[row].append(slot)
             self.key[slot] = ep.key
@@ -182,20 +199,18 @@ class _Lane:
             self.obs_sq[live] += x * x
             self.obs_n[live] += 1
         rows = self.row_slots + self.row_slots[:1] * (runner.min_rows - k)  # padding rows: outputs dropped
+        several = self.row_several + self.row_several[:1] * (runner.min_rows - k)
         self.grid = np.array([r + r[:1] * (m - len(r)) for r in rows], dtype=np.int64)  # (k, m) env slots
         k = len(rows)
         obs = self.obs[self.grid.reshape(-1)]
         with torch.inference_mode():
             if runner.device == "cpu":
                 x = runner.input(torch.from_numpy(obs)).reshape(k, m, *runner.arch.input_shape)
-                if self.base is None:
-                    self.out = runner.policy.act(self.weights_t[:k], x).numpy()
-                else:  # only the windows the robot touches are recomputed; the same bits
-                    fg = self.slots.foreground(self.grid.reshape(-1))
-                    self.out = runner.policy.act(self.weights_t[:k], x, foreground=fg, base=self.base[:k]).numpy()
+                self.out = torch.cat([self._act(x, a, b, not several[a]) for a, b in _runs(several)]).numpy()
             else:  # nothing here waits for the GPU: pinned buffers, asynchronous copies, an event to wait on later
                 x = runner.input(torch.from_numpy(obs).pin_memory().to(runner.device, non_blocking=True))
-                out = runner.policy.act(self.weights_t[:k], x.reshape(k, m, *runner.arch.input_shape))
+                x = x.reshape(k, m, *runner.arch.input_shape)
+                out = torch.cat([self._act(x, a, b, not several[a]) for a, b in _runs(several)])
                 self.out = torch.empty(out.shape, dtype=out.dtype, pin_memory=True)
                 self.out.copy_(out, non_blocking=True)
                 self.ready = torch.cuda.Event()
@@ -204,6 +219,14 @@ class _Lane:
         counts["forwards"] += 1
         counts["rows"] += k
         counts["observations"] += sum(len(r) for r in self.row_slots)
+
+    def _act(self, x: torch.Tensor, a: int, b: int, vector: bool) -> torch.Tensor:
+        """The actions of weight rows [a, b), all of one kernel (a view of the rows: no weights are copied)."""
+        policy = self.runner.policy
+        if self.base is None:
+            return policy.act(self.weights_t[a:b], x[a:b], vector=vector)
+        fg = self.slots.foreground(self.grid[a:b].reshape(-1))  # only the windows the robot touches: the same bits
+        return policy.act(self.weights_t[a:b], x[a:b], vector=vector, foreground=fg, base=self.base[a:b])
 
     def finish(self, on_step):
         """Wait for the forward's actions, step the envs, and yield the episodes that ended."""
@@ -237,8 +260,10 @@ class _Lane:
                 if row != last:
                     self._move_row(last, row)
                     self.row_slots[row], self.row_id[row] = self.row_slots[last], self.row_id[last]
+                    self.row_several[row] = self.row_several[last]
                 self.row_slots.pop()
                 self.row_id.pop()
+                self.row_several.pop()
 
 
 class EpisodeRunner:
@@ -265,6 +290,7 @@ class EpisodeRunner:
         self.max_rows = play_rows(arch, device, min(sizes))  # individuals in play per lane, at most
         self.cache = None if table is None else ParentCache(arch, table, capacity=64, threads=1)  # None: weights only
         self.counts = {"forwards": 0, "rows": 0, "observations": 0}  # forward calls, weight rows read, slots played
+        self.matrix = True  # several episodes of a genome take the matrix kernel here (`run` checks it)
         self.lanes = [_Lane(self, env_spec, size, max_frames) for size in sizes]
         self.slots = self.lanes[0].slots  # the one lane's slots on the CPU (recording, tests)
         background = self.slots.background  # slots whose frames are a fixed picture but for a few pixels
@@ -308,8 +334,12 @@ class EpisodeRunner:
         it returns a list of further episodes, or an empty list when there are none.
         `on_step(slots)`, if given, is called after every step of a lane's slots (videos).
         Results come in the order episodes end; the outcome of each depends
-        only on its genome and seed.
+        only on its genome, its seed and whether it is one of several (`Episode.several`).
         """
+        # The matrix kernel for several episodes of a genome only where it lets them share a forward: where
+        # two rows of one GEMM do not each get their bits alone (MKL's AVX2 path), they take the vector kernel
+        # too. Checked with two rows whatever --group and the slots allow, so speed options never pick a kernel.
+        self.matrix = self.policy.shared_rows(2) >= 2
         group = self.policy.shared_rows(self.max_group) if self.max_group > 1 else 1  # with the playing threads
         pending = deque(episodes)
         exhausted = more is None

@@ -13,11 +13,13 @@ the workers run, and keeps the K with the least CPU time per individual
 (within `TIE` of the best, the larger K: fuller slots step more episodes per
 call).
 
-Results never depend on the answer: an observation's outputs are the same
-bits whatever else is in the forward (`BatchedPolicy.forward`: one
-individual alone is checked against a batch, and a dense row is never
-alone), so this changes only the speed (tests/test_worker.py plays the same
-episodes with K = 1, 2 and 8 and compares every score and frame count).
+It times the forward a genome's only episode takes (the population's:
+`vector=True`, one matrix-vector product per observation). Results never
+depend on the answer: an observation's outputs are the same bits whatever
+else is in the forward (`BatchedPolicy.forward`: one individual alone is
+checked against a batch), so this changes only the speed
+(tests/test_worker.py plays the same episodes with K = 1, 2 and 8 and
+compares every score and frame count).
 
 The measurements live in ``<cache folder>/calibration.json``, keyed by the
 machine (CPU model, usable cores, torch version and its CPU kernels' ISA) and
@@ -44,7 +46,7 @@ from deepga_cli.genome.atomic import write_atomic
 from deepga_cli.genome.noise import available_cpus, default_cache_dir
 from deepga_cli.policies.torch_net import BatchedPolicy
 
-VERSION = 1  # of calibration.json's layout
+VERSION = 2  # of calibration.json's layout; 2: timed with the matrix-vector kernel a genome's only episode takes
 FILENAME = "calibration.json"
 BIG_NET_BYTES = 1 << 20  # nets with at least this many bytes of weights are measured (nature-dqn 6.8 MB, mlp 0.7 MB)
 CANDIDATES = (1, 2, 4, 8, 16)  # individuals in play per worker that are timed
@@ -186,10 +188,10 @@ def _time_k(policy: BatchedPolicy, k: int, threads: int, seconds: float) -> floa
         x = torch.randint(0, 256, shape, generator=gen, dtype=torch.uint8) if policy.takes_images else \
             torch.rand(shape, generator=gen)
         with torch.inference_mode():
-            policy.act(w, x)  # warm: first-call allocations, the one-individual check
+            policy.act(w, x, vector=True)  # warm: first-call allocations, the one-individual check
             n, cpu0, wall0 = 0, time.thread_time(), time.perf_counter()
             while n < 2 or time.perf_counter() - wall0 < seconds:
-                policy.act(w, x)
+                policy.act(w, x, vector=True)
                 n += 1
             per[i] = (time.thread_time() - cpu0) / (n * k)
 

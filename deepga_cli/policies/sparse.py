@@ -114,7 +114,7 @@ class BackgroundPolicy(BatchedPolicy):
         return ok
 
     @torch.no_grad()
-    def forward(self, weights, obs, foreground=None, base=None) -> torch.Tensor:
+    def forward(self, weights, obs, vector: bool = False, foreground=None, base=None) -> torch.Tensor:
         """Outputs of each individual on its own observations: `BatchedPolicy.forward`'s, bit for bit.
 
         Args:
@@ -126,6 +126,7 @@ class BackgroundPolicy(BatchedPolicy):
                 in every channel (``slots.foreground``); None, or float
                 observations, run the dense path.
             base: ``self.base(weights)``, if already known.
+            vector: the dense layers' kernel, as in `BatchedPolicy.forward`.
 
         Returns:
             float32 (K, M, n_outputs).
@@ -134,14 +135,14 @@ class BackgroundPolicy(BatchedPolicy):
         K, M = x.shape[:2]
         if foreground is None or x.dtype != torch.uint8 or K * M == 0 or M > MAX_GROUP:
             self.counts["dense"] += 1
-            return super().forward(weights, x)
+            return super().forward(weights, x, vector)
         i, top, left, bottom, right = (np.asarray(a, dtype=np.int64).reshape(-1) for a in foreground)
         if K == 1:  # the GEMMs always see two individuals, as `base` (one alone may take another path)
             x = x.expand(2, *x.shape[1:])
             i, top, left, bottom, right = np.concatenate([i, i + M]), *(np.tile(t, 2) for t in (top, left, bottom, right))
             base = None if base is None else torch.as_tensor(base, device=self.device).expand(2, -1)
-            return self._forward_touched(weights.expand(2, -1), x, i, (top, left, bottom, right), base)[:1]
-        return self._forward_touched(weights, x, i, (top, left, bottom, right), base)
+            return self._forward_touched(weights.expand(2, -1), x, i, (top, left, bottom, right), base, vector)[:1]
+        return self._forward_touched(weights, x, i, (top, left, bottom, right), base, vector)
 
     def _touched(self, n_obs: int, i: np.ndarray, box) -> np.ndarray:
         """Sorted indices (observation, window row, window column) of the first-layer windows that overlap a box
@@ -165,7 +166,7 @@ class BackgroundPolicy(BatchedPolicy):
                 touched[((i * ho + oh) * wo + ow)[ok]] = True
         return np.flatnonzero(touched)
 
-    def _forward_touched(self, weights, x, i, box, base) -> torch.Tensor:
+    def _forward_touched(self, weights, x, i, box, base, vector: bool) -> torch.Tensor:
         K, M = x.shape[:2]
         first = self._steps[0]
         k, s, (top, bottom, left, right), (ho, wo) = first.kernel, first.stride, first.pads, first.out_hw
@@ -176,7 +177,7 @@ class BackgroundPolicy(BatchedPolicy):
         rows = max(2, int(counts.max()))
         if rows > self.max_rows or not self.rows_independent():
             self.counts["dense"] += 1
-            return super().forward(weights, x)
+            return super().forward(weights, x, vector)
         self.counts["touched"] += 1
         rank = np.arange(where.size) - (np.cumsum(counts) - counts)[ind]
         # im2col of the touched windows only, each individual's in its own matrix (zero rows pad; dropped):
@@ -206,4 +207,4 @@ class BackgroundPolicy(BatchedPolicy):
         h1 = ACTIVATIONS[first.act](y1).view(K, M, ho, wo, first.units)
         if len(self._steps) == 1:
             return h1.reshape(K, M, self.n_outputs)
-        return self._forward(weights, h1, start=1)
+        return self._forward(weights, h1, start=1, vector=vector)

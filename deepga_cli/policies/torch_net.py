@@ -152,7 +152,7 @@ class BatchedPolicy:
         return weights, obs.to(self.device)
 
     @torch.no_grad()
-    def forward(self, weights, obs) -> torch.Tensor:
+    def forward(self, weights, obs, vector: bool = False) -> torch.Tensor:
         """Outputs of each individual on its own observations.
 
         Args:
@@ -161,6 +161,12 @@ class BatchedPolicy:
                 the uint8 images themselves, taken as `obs_to_input` would
                 scale them (same bits; the first conv scales them itself,
                 so the worker moves uint8 frames, 4x less data).
+            vector: the dense layers' kernel (docs/design.md, invariant 2). False: one matrix product of each
+                individual's observations (at least two rows), so several episodes of one genome read its
+                weights once; True: one matrix-vector product per observation, the fastest way to play a
+                genome's only episode (the matrix product of two rows reads the weights as slowly as it
+                packs them on some CPUs). The two give different last bits; each gives an observation the
+                same bits whatever else is in the call.
 
         Returns:
             float32 (K, M, n_outputs): row [k, m] is individual k on observation m.
@@ -169,27 +175,28 @@ class BatchedPolicy:
         K, M = x.shape[:2]
         if K * M == 0:
             return x.new_zeros(K, M, self.n_outputs, dtype=torch.float32)
-        if K == 1 and not self._alone_ok(x.shape[1]):
+        if K == 1 and not self._alone_ok(x.shape[1], vector):
             # One matrix alone may take another GEMM path in torch (threaded over its reduction): other
             # bits than the same row inside a batch. Two rows keep every individual's outputs the same
             # whatever else is in play, so an episode never depends on its neighbours (docs/design.md, invariant 2).
-            return self.forward(weights.expand(2, -1), x.expand(2, *x.shape[1:]))[:1]
-        return self._forward(weights, x)
+            return self.forward(weights.expand(2, -1), x.expand(2, *x.shape[1:]), vector)[:1]
+        return self._forward(weights, x, vector=vector)
 
-    def _alone_ok(self, m: int) -> bool:
-        """Whether one individual alone gets the bits it gets in a batch (checked once per shape and threads;
-        on one thread it does for every registered net, so a worker's last episode costs one forward, not two)."""
-        key = self._key + (torch.get_num_threads(), m)
+    def _alone_ok(self, m: int, vector: bool = False) -> bool:
+        """Whether one individual alone gets the bits it gets in a batch (checked once per shape, kernel and
+        threads; on one thread it does for every registered net, so a worker's last episode costs one forward, not two)."""
+        key = self._key + (torch.get_num_threads(), m, vector)
         ok = _ALONE_OK.get(key)
         if ok is None:
             gen = torch.Generator().manual_seed(1)
             w = (torch.randn(2, self.n_params, generator=gen) * 0.05).to(self.device)
             x = torch.rand(2, m, *self.arch.input_shape, generator=gen).to(self.device)
             with torch.inference_mode():
-                ok = _ALONE_OK[key] = bool(torch.equal(self._forward(w[:1], x[:1]), self._forward(w, x)[:1]))
+                alone, both = self._forward(w[:1], x[:1], vector=vector), self._forward(w, x, vector=vector)
+                ok = _ALONE_OK[key] = bool(torch.equal(alone, both[:1]))
         return ok
 
-    def _forward(self, weights: torch.Tensor, x: torch.Tensor, start: int = 0) -> torch.Tensor:
+    def _forward(self, weights: torch.Tensor, x: torch.Tensor, start: int = 0, vector: bool = False) -> torch.Tensor:
         """Layers `start` on; x (K, M, ...) is their input (the observations when `start` is 0)."""
         K, M = x.shape[:2]
         x = x.reshape(K * M, *x.shape[2:])
@@ -199,6 +206,12 @@ class BatchedPolicy:
             b = weights[:, step.b_off : step.b_off + step.units].unsqueeze(1)  # (K, 1, out)
             if step.kind == "conv":
                 x = conv_layer(x, w, b, step, K)
+            elif vector:
+                # One row per matrix: torch's matrix-vector path, whose bits depend on that row alone
+                # (and not on K: checked by _alone_ok and tests/test_policies.py).
+                x, wk = x.reshape(K, rows, -1), w.view(K, *step.w_shape)
+                x = torch.cat([torch.baddbmm(b, x[:, j : j + 1], wk) for j in range(rows)], 1) if rows > 1 else \
+                    torch.baddbmm(b, x, wk)
             else:
                 x = x.reshape(K, rows, -1)
                 if rows == 1:
