@@ -8,7 +8,7 @@ reset seed); results stream back a chunk at a time.  Each actor holds an
 every node builds once from its spec into its own cache folder and maps
 read-only (actors on a node share it in the page cache; the SHA-256 the build
 computes must match the run's).  Per generation the parents' seed lists go
-once to each actor, then chunks of ``(key, encode(genome), reset seed)``
+once to each actor, then chunks of ``(key, encode(genome), reset seed, several)``
 items; results come back as ``(key, return, frames, behaviour)`` (`wire`).  The driver
 keeps selection and checkpoints. Actors are owned by the driver: Ray ends them
 when the driver's process ends, however it ends.
