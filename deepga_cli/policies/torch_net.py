@@ -14,7 +14,9 @@ activations stay NHWC throughout, so a conv is an im2col by `as_strided` whose
 patch order (kh, kw, C_in) matches the HWIO weight's row-major layout, and one
 ``baddbmm`` per layer multiplies every individual's patches by its own weight
 view; the conv output is already NHWC, so the (H, W, C) flatten is free, and the
-7744 x 512 dense weight is used in place. `module_from_flat` builds the same
+7744 x 512 dense weight is used in place, by one of two kernels the caller picks
+(`forward`'s `vector`: a matrix-vector product per observation, or one matrix
+product of an individual's observations). `module_from_flat` builds the same
 network as an ordinary `torch.nn.Module` for one genome.
 """
 
@@ -210,8 +212,10 @@ class BatchedPolicy:
                 # One row per matrix: torch's matrix-vector path, whose bits depend on that row alone
                 # (and not on K: checked by _alone_ok and tests/test_policies.py).
                 x, wk = x.reshape(K, rows, -1), w.view(K, *step.w_shape)
-                x = torch.cat([torch.baddbmm(b, x[:, j : j + 1], wk) for j in range(rows)], 1) if rows > 1 else \
-                    torch.baddbmm(b, x, wk)
+                if rows == 1:
+                    x = torch.baddbmm(b, x, wk)
+                else:  # observations of one individual: one product each
+                    x = torch.cat([torch.baddbmm(b, x[:, j : j + 1], wk) for j in range(rows)], 1)
             else:
                 x = x.reshape(K, rows, -1)
                 if rows == 1:
