@@ -337,6 +337,12 @@ def test_resume_keeps_no_table_but_the_one_its_folder_names(cache, tmp_path):
     assert r.exit_code == 1 and r.stderr.splitlines()[-1].startswith(f"deepga: error: the run in {folder} names noise")
     assert "none was kept; restore the files that name it" in r.stderr
     assert not [p for p in fresh.rglob("*") if p.is_file()]
+    from deepga_cli.engine import run as run_mod
+    from deepga_cli.engine.config import RunOptions
+
+    with pytest.raises(NoiseTableMismatchError, match="none was kept"):  # no size limit is no identity waiver
+        run_mod.resume(folder, generations=3, options=RunOptions(workers=1, slots=4), cache_dir=fresh, max_table_gb=None)
+    assert not [p for p in fresh.rglob("*") if p.is_file()]
     (folder / "config.json").write_text(json.dumps({**doc, "noise": {**doc["noise"], "length": 10**9}}))
     assert_one_error_line(run("resume", folder, "--generations", 3, "--cache-dir", fresh),
                           f"{folder}/config.json names noise table randn(seed=123, n=1,000,000,000)", "it was edited")

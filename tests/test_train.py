@@ -101,7 +101,8 @@ def test_resume_refuses_a_run_whose_results_an_older_deepga_computed(tmp_path, n
     config = TrainConfig.from_json(doc["config"])
     assert doc["run_id"] == run_mod.run_id(config) != run_mod.run_id(config, results=1)
     (part / "config.json").write_text(json.dumps({**doc, "run_id": run_mod.run_id(config, results=1)}))
-    with pytest.raises(RunFolderError, match="whose results differ from this version's .* cannot be continued exactly"):
+    with pytest.raises(RunFolderError, match=r"whose results differ from this one.s \(results 1, this deepga computes"
+                                             r" results 2.* cannot be continued exactly"):
         run_mod.resume(part, generations=2, options=RunOptions(workers=1, slots=4), cache_dir=noise_cache)
 
 

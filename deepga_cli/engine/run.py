@@ -179,12 +179,10 @@ def _open_table(folder: Path, config: TrainConfig, cache_dir, progress, named: N
     if named is not None and named.spec != spec:
         raise RunFolderError(f"{folder}/config.json names noise table {named.short()} under \"noise\", but its config"
                              f" trains on {spec.short()}; it was edited: restore it, or start a new run")
-    if max_table_gb is None:
-        return NoiseTable.open(spec, cache_dir, progress=progress)
     by = f"the run in {folder}"
-    if named is not None:
+    if named is not None:  # resume: exactly the table the folder names, whatever the limit
         return open_for(named, cache_dir, progress=progress, max_table_gb=max_table_gb, named_by=by)
-    if not cache_path(spec, cache_dir).exists():
+    if max_table_gb is not None and not cache_path(spec, cache_dir).exists():  # a folder that names none
         check_build_size(spec, max_table_gb, cache_path(spec, cache_dir), by)
     return NoiseTable.open(spec, cache_dir, progress=progress)
 
@@ -257,10 +255,12 @@ def resume(folder, frames: int | None = None, generations: int | None = None, op
     if options is None:
         o = doc.get("options", {})
         options = RunOptions(workers=o.get("workers", 0), slots=o.get("slots", 16), device=o.get("device", "cpu"))
-    if doc.get("run_id") != run_id(config) and doc.get("run_id") in [run_id(config, r) for r in range(1, RESULTS)]:
-        raise RunFolderError(f"{folder} was trained by deepga {doc.get('deepga', '0.1.0')}, whose results differ from"
-                             " this version's (CHANGELOG: a genome's only episode now takes the matrix-vector kernel),"
-                             " so it cannot be continued exactly; start a new run, or resume it with that version")
+    older = [r for r in range(1, RESULTS) if doc.get("run_id") == run_id(config, r)]
+    if older and doc.get("run_id") != run_id(config):
+        raise RunFolderError(f"{folder} was trained by a deepga whose results differ from this one's (results"
+                             f" {older[0]}, this deepga computes results {RESULTS}; CHANGELOG: a genome's only episode"
+                             " now takes the matrix-vector kernel), so it cannot be continued exactly; start a new run,"
+                             f" or resume it with the deepga that trained it ({doc.get('deepga', 'unknown')})")
     run = _setup(folder, config, options, cache_dir, progress, named, max_table_gb)
     run.test_episodes = int(doc.get("test_episodes", 0))
     ckpt = folder / "checkpoint.dga"

@@ -42,6 +42,7 @@ class Episode:
     # depends on its genome, its seed and this alone (docs/design.md, invariant 2).
     several: bool = False
 
+
 def check_device(device: str) -> None:
     """A ConfigError unless torch can run forward passes on `device` ("cpu" always can)."""
     if device != "cpu" and not torch.cuda.is_available():
@@ -221,12 +222,19 @@ class _Lane:
         counts["observations"] += sum(len(r) for r in self.row_slots)
 
     def _act(self, x: torch.Tensor, a: int, b: int, vector: bool) -> torch.Tensor:
-        """The actions of weight rows [a, b), all of one kernel (a view of the rows: no weights are copied)."""
-        policy = self.runner.policy
+        """The actions of weight rows [a, b), all of one kernel (a view of the rows: no weights are copied).
+
+        A vector row plays one episode: only its first observation is forwarded, whatever M the
+        lane's widest row sets (the repeats' outputs are dropped anyway)."""
+        policy, grid, m = self.runner.policy, self.grid[a:b], x.shape[1]
+        x = x[a:b, :1] if vector else x[a:b]
+        grid = grid[:, :1] if vector else grid
         if self.base is None:
-            return policy.act(self.weights_t[a:b], x[a:b], vector=vector)
-        fg = self.slots.foreground(self.grid[a:b].reshape(-1))  # only the windows the robot touches: the same bits
-        return policy.act(self.weights_t[a:b], x[a:b], vector=vector, foreground=fg, base=self.base[a:b])
+            out = policy.act(self.weights_t[a:b], x, vector=vector)
+        else:  # only the windows the robot touches are recomputed: the same bits
+            fg = self.slots.foreground(grid.reshape(-1))
+            out = policy.act(self.weights_t[a:b], x, vector=vector, foreground=fg, base=self.base[a:b])
+        return out.expand(-1, m, *out.shape[2:]) if vector and m > 1 else out
 
     def finish(self, on_step):
         """Wait for the forward's actions, step the envs, and yield the episodes that ended."""

@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import hashlib
 import operator
+import platform
 import struct
 
 import numpy as np
@@ -23,13 +24,15 @@ import numpy as np
 DOMAIN = b"deepga-derived-v1"  # also the `derived.chain` value of a .dga header
 NOT_DERIVED = 0xFFFFFFFF  # reserved: a population node without a child index (also "no parent" there)
 _ROOT = struct.Struct("<QQ")
-try:  # CPython's own SHA-256, the same function without an OpenSSL context per call: ~25% less per mutation
-    from _sha256 import sha256 as _sha256_small  # Python 3.11
-except ImportError:  # pragma: no cover - the module's name on 3.12+, and interpreters without it
-    try:
-        from _sha2 import sha256 as _sha256_small
-    except ImportError:
-        _sha256_small = hashlib.sha256
+_sha256_small = hashlib.sha256
+if platform.python_implementation() == "CPython":  # its own SHA-256 in C, without an OpenSSL context per call:
+    try:  # ~25% less per mutation (elsewhere, e.g. PyPy, these modules are pure Python: hashlib is faster)
+        from _sha256 import sha256 as _sha256_small  # Python 3.11
+    except ImportError:  # pragma: no cover - the module's name on 3.12+
+        try:
+            from _sha2 import sha256 as _sha256_small
+        except ImportError:
+            pass
 _INDEX = struct.Struct("<I")
 
 
