@@ -10,7 +10,8 @@ import threading
 
 from deepga_cli.engine.evaluator import InlineEvaluator, ProcessEvaluator, WorkerSetup
 from deepga_cli.engine.ray_evaluator import make_ray_evaluator
-from deepga_cli.genome.noise import NoiseTable, available_cpus
+from deepga_cli.genome.cpus import available_cpus
+from deepga_cli.genome.noise import NoiseTable
 
 
 def default_workers() -> int:

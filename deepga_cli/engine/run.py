@@ -51,8 +51,6 @@ from deepga_cli.genome.noise import (
     NoiseIdentity,
     NoiseSpec,
     NoiseTable,
-    cache_path,
-    check_build_size,
     open_for,
 )
 from deepga_cli.policies.registry import build_architecture
@@ -182,9 +180,7 @@ def _open_table(folder: Path, config: TrainConfig, cache_dir, progress, named: N
     by = f"the run in {folder}"
     if named is not None:  # resume: exactly the table the folder names, whatever the limit
         return open_for(named, cache_dir, progress=progress, max_table_gb=max_table_gb, named_by=by)
-    if max_table_gb is not None and not cache_path(spec, cache_dir).exists():  # a folder that names none
-        check_build_size(spec, max_table_gb, cache_path(spec, cache_dir), by)
-    return NoiseTable.open(spec, cache_dir, progress=progress)
+    return NoiseTable.open(spec, cache_dir, progress=progress, max_table_gb=max_table_gb, named_by=by)
 
 
 def start(folder, config: TrainConfig, options: RunOptions = RunOptions(), force: bool = False,

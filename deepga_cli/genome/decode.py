@@ -27,7 +27,8 @@ import numpy as np
 from deepga_cli.errors import DgaSeedRangeError, NonFiniteWeightsError
 from deepga_cli.genome.arch import Architecture
 from deepga_cli.genome.genome import Genome
-from deepga_cli.genome.noise import NoiseTable, available_cpus
+from deepga_cli.genome.cpus import available_cpus
+from deepga_cli.genome.noise import NoiseTable
 
 # Floats per block of `decode`: 256 KiB, so a block of theta and its product (512 KiB) stay in a
 # core's L2 while every mutation is applied; at or near the best of 64 KiB-1 MiB on the 2-core

@@ -44,6 +44,7 @@ import xxhash
 
 from deepga_cli.errors import NoiseTableDamagedError, NoiseTableError, NoiseTableMismatchError, NoiseTableTooLargeError
 from deepga_cli.genome.atomic import write_atomic
+from deepga_cli.genome.cpus import available_cpus
 from deepga_cli.genome.noise_digests import BLOCK_BYTES, BLOCK_HASH, DIGEST_BYTES, BlockHasher, block_digests, probe_hash
 
 GENERATOR = "numpy.random.RandomState.randn:float32"
@@ -261,14 +262,6 @@ def _map(path: Path, length: int) -> np.ndarray:
     return np.frombuffer(mm, dtype="<f4", count=length)
 
 
-def available_cpus() -> int:
-    """CPUs this process may run on (its affinity mask on Linux): the default count of threads and workers."""
-    try:
-        return len(os.sched_getaffinity(0))
-    except AttributeError:  # not Linux
-        return os.cpu_count() or 1
-
-
 class NoiseTable:
     """A read-only float32 table and its identity, every value verified before it is handed out.
 
@@ -393,14 +386,20 @@ class NoiseTable:
 
     @classmethod
     def open(
-        cls, spec: NoiseSpec, cache_dir: Path | None = None, build_missing: bool = True, progress: Progress | None = None
+        cls, spec: NoiseSpec, cache_dir: Path | None = None, build_missing: bool = True, progress: Progress | None = None,
+        max_table_gb: float | None = None, expect: NoiseIdentity | None = None, named_by: str = "the genome",
     ) -> NoiseTable:
-        """The cached table for `spec`, built first if missing and `build_missing`."""
+        """The cached table for `spec`, built first if missing and `build_missing`.
+
+        The build is refused past `max_table_gb` (None: any size), and with `expect` (the identity
+        `named_by`, a genome or a run, names) the table is kept only if it is that one (`build`).
+        """
         path = cache_path(spec, cache_dir)
         if not path.exists():
             if not build_missing:
                 raise NoiseTableError(f"noise table {path} is not built; build it with `{noise_command('build', spec, path)}`")
-            build(spec, path, progress)
+            _check_build_size(spec, max_table_gb, path, named_by)
+            build(spec, path, progress, expect=expect, named_by=named_by)
         table = cls.open_file(path)
         if table.identity.spec != spec:
             raise NoiseTableError(f"noise table {path} holds {table.identity.short()}, not {spec}; rebuild it")
@@ -472,8 +471,7 @@ def verify_file(path: Path, progress: Progress | None = None) -> tuple[NoiseIden
     return identity, True
 
 
-def check_build_size(spec: NoiseSpec, max_table_gb: float | None, path: Path | None = None,
-                     named_by: str = "the genome") -> None:
+def _check_build_size(spec: NoiseSpec, max_table_gb: float | None, path: Path, named_by: str) -> None:
     """Raise NoiseTableTooLargeError if `spec`'s table (to be built at `path`) exceeds `max_table_gb` (None: no limit)."""
     if max_table_gb is not None and spec.length * 4 > max_table_gb * 1e9:
         raise NoiseTableTooLargeError(
@@ -494,11 +492,7 @@ def open_for(identity: NoiseIdentity, cache_dir: Path | None = None, noise_file:
     if noise_file is not None:
         table = NoiseTable.open_file(noise_file)
     else:
-        spec = identity.spec
-        path = cache_path(spec, cache_dir)
-        if not path.exists():
-            check_build_size(spec, max_table_gb, path, named_by)
-            build(spec, path, progress, expect=identity, named_by=named_by)
-        table = NoiseTable.open(spec, cache_dir, build_missing=False)
+        table = NoiseTable.open(identity.spec, cache_dir, progress=progress, max_table_gb=max_table_gb, expect=identity,
+                                named_by=named_by)
     table.require(identity)
     return table

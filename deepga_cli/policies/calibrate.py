@@ -43,7 +43,8 @@ import torch
 
 from deepga_cli.genome.arch import Architecture
 from deepga_cli.genome.atomic import write_atomic
-from deepga_cli.genome.noise import available_cpus, default_cache_dir
+from deepga_cli.genome.cpus import available_cpus
+from deepga_cli.genome.noise import default_cache_dir
 from deepga_cli.policies.torch_net import BatchedPolicy
 
 VERSION = 2  # of calibration.json's layout; 2: timed with the matrix-vector kernel a genome's only episode takes
