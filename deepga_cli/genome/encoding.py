@@ -40,14 +40,18 @@ def unpack_bits(data: bytes, bits: int, count: int) -> np.ndarray:
     tail = count * bits % 8
     if tail and data[-1] >> tail:
         raise DgaBodyError("bit-packed array has non-zero padding bits (rule: padding MUST be 0)")
-    # Element j starts at bit j*K: gather the 5 bytes covering it (K <= 32, shift <= 7) into a u64.
+    return _bit_fields(data, np.arange(count, dtype=np.int64) * bits, bits)  # element j starts at bit j*K
+
+
+def _bit_fields(data: bytes, starts: np.ndarray, width: int) -> np.ndarray:
+    """The `width` bits (LSB first, width <= 56) of `data` from each bit offset in `starts`, as uint64.
+
+    One gather of the little-endian 64-bit word at each field's first byte (`width` + a shift of <= 7 bits).
+    """
     buf = np.frombuffer(bytes(data) + bytes(8), dtype=np.uint8)
-    start = np.arange(count, dtype=np.int64) * bits
-    first = start >> 3
-    word = np.zeros(count, dtype=np.uint64)
-    for i in range(5):
-        word |= buf[first + i].astype(np.uint64) << np.uint64(8 * i)
-    return (word >> (start & 7).astype(np.uint64)) & np.uint64((1 << bits) - 1)
+    words = np.ndarray((len(buf) - 7,), dtype="<u8", buffer=buf, strides=(1,)).copy()  # the word at every byte
+    starts = np.asarray(starts, dtype=np.int64)
+    return (words[starts >> 3] >> (starts & 7).view(np.uint64)) & np.uint64((1 << width) - 1)
 
 
 # --- the Rice code of derived child indices (formats/dga.md, "The Rice code of children") ---
@@ -127,7 +131,7 @@ def rice_decode(data: bytes, k: int, count: int) -> list[int]:
             raise DgaBodyError(f"child index {value:,} of mutation {i + 1} is not below {RICE_LIMIT:,}")
         if complete < count:
             raise DgaBodyError(f"children array ends inside the Rice code of mutation {complete + 1} of {count:,}")
-        values = (quotients << np.uint64(k)) | _low_bits(data, end_bits, k)
+        values = (quotients << np.uint64(k)) | _bit_fields(data, end_bits + 1, k)
         pos = int(end_bits[-1]) + 1 + k
     if n_bits - pos >= 8:
         raise DgaBodyError(f"children array has {(n_bits - pos) // 8:,} bytes more than its {count:,} Rice codes need")
@@ -153,17 +157,6 @@ def _orbit(step: np.ndarray, count: int) -> np.ndarray:
     return grid.T.ravel()[:count]
 
 
-def _low_bits(data: bytes, end_bits: np.ndarray, k: int) -> np.ndarray:
-    """The `k` remainder bits after each code's terminating zero, LSB first.
-
-    One gather of the little-endian 64-bit word at each remainder's first byte (k + 7 <= 38 bits).
-    """
-    buf = np.frombuffer(bytes(data) + bytes(8), dtype=np.uint8)
-    words = np.ndarray((len(buf) - 7,), dtype="<u8", buffer=buf, strides=(1,)).copy()  # word at every byte
-    start = end_bits + 1
-    return (words[start >> 3] >> (start & 7).view(np.uint64)) & np.uint64((1 << k) - 1)
-
-
 def _first_big(data, end_bits, k, quotients) -> tuple[int, int] | None:
     """(mutation index, value) of the first code whose index is 2^32 - 1 or more, else None."""
     big = quotients >= np.uint64(RICE_LIMIT >> k)  # below that, (q << k) | low < RICE_LIMIT
@@ -172,7 +165,7 @@ def _first_big(data, end_bits, k, quotients) -> tuple[int, int] | None:
     cand = np.flatnonzero(big)
     q = quotients[cand]
     huge = q > np.uint64(RICE_LIMIT)  # q << k could wrap around 2^64: such a value is far too big anyway
-    values = (np.where(huge, 0, q) << np.uint64(k)) | _low_bits(data, end_bits[cand], k)
+    values = (np.where(huge, 0, q) << np.uint64(k)) | _bit_fields(data, end_bits[cand] + 1, k)
     over = np.flatnonzero(huge | (values >= np.uint64(RICE_LIMIT)))
     if not len(over):
         return None

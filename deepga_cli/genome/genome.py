@@ -42,8 +42,7 @@ def f32_tuple(values) -> tuple[float, ...]:
     starts = np.flatnonzero(np.r_[True, bits[1:] != bits[:-1]]) if arr.size else np.zeros(0, dtype=np.intp)
     if len(starts) * 8 > arr.size:
         return tuple(arr.tolist())
-    counts = np.diff(np.r_[starts, arr.size]).tolist()
-    return tuple(chain.from_iterable(repeat(v, c) for v, c in zip(arr[starts].tolist(), counts)))
+    return expand_runs(zip(np.diff(np.r_[starts, arr.size]).tolist(), arr[starts].tolist()))
 
 
 @dataclass(frozen=True)
