@@ -298,7 +298,6 @@ class EpisodeRunner:
         self.max_rows = play_rows(arch, device, min(sizes))  # individuals in play per lane, at most
         self.cache = None if table is None else ParentCache(arch, table, capacity=64, threads=1)  # None: weights only
         self.counts = {"forwards": 0, "rows": 0, "observations": 0}  # forward calls, weight rows read, slots played
-        self.matrix = True  # several episodes of a genome take the matrix kernel here (`run` checks it)
         self.lanes = [_Lane(self, env_spec, size, max_frames) for size in sizes]
         self.slots = self.lanes[0].slots  # the one lane's slots on the CPU (recording, tests)
         background = self.slots.background  # slots whose frames are a fixed picture but for a few pixels
@@ -312,6 +311,14 @@ class EpisodeRunner:
         self.obs_norm = None  # (mean, std) tensors applied to vector observations
         if obs_norm is not None:
             self.obs_norm = tuple(torch.as_tensor(np.asarray(a), dtype=torch.float32, device=device) for a in obs_norm)
+
+    @property
+    def matrix(self) -> bool:
+        """Whether several episodes of a genome take the matrix kernel here: only where it lets them share a
+        forward. Where two rows of one GEMM do not each get their bits alone (MKL's AVX2 path), they take the
+        vector kernel too. Checked with two rows (once per thread count: `shared_rows` caches it) whatever
+        --group and the slots allow, so speed options never pick a kernel."""
+        return self.policy.shared_rows(2) >= 2
 
     def set_parents(self, parents) -> None:
         """Keep exactly these genomes decoded (the current generation's parents); nothing to keep without a table."""
@@ -344,10 +351,6 @@ class EpisodeRunner:
         Results come in the order episodes end; the outcome of each depends
         only on its genome, its seed and whether it is one of several (`Episode.several`).
         """
-        # The matrix kernel for several episodes of a genome only where it lets them share a forward: where
-        # two rows of one GEMM do not each get their bits alone (MKL's AVX2 path), they take the vector kernel
-        # too. Checked with two rows whatever --group and the slots allow, so speed options never pick a kernel.
-        self.matrix = self.policy.shared_rows(2) >= 2
         group = self.policy.shared_rows(self.max_group) if self.max_group > 1 else 1  # with the playing threads
         pending = deque(episodes)
         exhausted = more is None
