@@ -20,8 +20,10 @@ net and Frostbite, with W processes (default: one per core):
     --elite-episodes extra episodes, the paper's ratio of 300 to 1,000 by
     default), so decode from cached parents, selection, re-evaluation, the
     log and the atomic checkpoints are all in the time; game frames/s over
-    generations 2.. (generation 1 includes starting the workers), and the
-    private memory (RssAnon: the memory-mapped noise table is not in it) of
+    generations 2.. (generation 1 includes starting the workers), the share
+    of that time the workers computed (their CPU time over W x the wall
+    time; the rest they waited at a phase's end for another worker's last
+    episodes), and the private memory (RssAnon: the memory-mapped noise table is not in it) of
     each worker, sampled every 0.2 s;
 (d) the naive baseline: gymnasium's `ALE/Frostbite-v5` with its
     `AtariPreprocessing` and `FrameStackObservation` wrappers, one episode at a
@@ -201,6 +203,18 @@ def _children() -> list[int]:
     return pids
 
 
+def _cpu_seconds(pids: list[int]) -> float:
+    """User + system CPU seconds the processes `pids` have used (/proc/PID/stat; 0 for one that is gone)."""
+    total, tick = 0, os.sysconf("SC_CLK_TCK")
+    for pid in pids:
+        try:
+            fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+            total += int(fields[11]) + int(fields[12])
+        except (OSError, IndexError, ValueError):
+            pass
+    return total / tick
+
+
 def _rss_anon_mb(pid: int) -> float:
     try:
         for line in Path(f"/proc/{pid}/status").read_text().splitlines():
@@ -238,14 +252,18 @@ def end_to_end(args) -> dict:
     with tempfile.TemporaryDirectory() as tmp:
         run = run_mod.start(Path(tmp) / "run", config, options, cache_dir=args.cache_dir)
         sampler.start()
-        marks, frames = [time.perf_counter()], []
+        marks, frames, cpu = [time.perf_counter()], [], []
         for record in run_mod.train(run):
             marks.append(time.perf_counter())
             frames.append(record["generation_frames"])
+            cpu.append(_cpu_seconds(_children()))  # the workers' (the resource tracker's is ~0)
         peak = sampler.stop()
     steady = sum(frames[1:]) / (marks[-1] - marks[1]) if len(frames) > 1 else float("nan")
+    # The share of the wall time the workers computed over generations 2..: the rest they waited, at the
+    # end of a phase (population, elite re-evaluation), for the other workers' last episodes.
+    busy = (cpu[-1] - cpu[0]) / (args.workers * (marks[-1] - marks[1])) if len(frames) > 1 else float("nan")
     return {"steady": steady, "overall": sum(frames) / (marks[-1] - marks[0]), "frames": frames,
-            "gen_s": np.diff(marks).round(1).tolist(), "worker_mb": peak}
+            "gen_s": np.diff(marks).round(1).tolist(), "worker_mb": peak, "busy": busy}
 
 
 # (d) the naive baseline ----------------------------------------------------------------------------------------
@@ -381,14 +399,16 @@ def main() -> None:
         print(f"(c) deepga end to end, N = {args.population} + 1, T = {args.truncation}, {args.candidates} candidates x"
               f" {args.elite_episodes} episodes, group {args.group}: {c:,.0f} game frames/s over generations 2..{len(r['frames'])}"
               f" ({r['overall']:,.0f} including start-up); generations {r['frames']} frames in {r['gen_s']} s;"
-              f" worker private memory peak {r['worker_mb']:,.0f} MB ({_steal_since(t0)})")
+              f" workers busy {r['busy']:.2f} of the time; worker private memory peak {r['worker_mb']:,.0f} MB"
+              f" ({_steal_since(t0)})")
     print(f"load average after {os.getloadavg()[0]:.2f}")
     print("summary (targets in brackets: issue 25's ratios, issue 4's per-core and memory figures):")
     if c:
         if d:
             print(f"  (c) / (d), over the naive baseline: {c / d:.2f}x [>= 1.2x; issue 4 asked 4x]")
         if combined:
-            print(f"  (c) / ceiling, efficiency: {c / combined:.2f} [>= 0.9]")
+            print(f"  (c) / ceiling, efficiency: {c / combined:.2f} [>= 0.9] = workers busy {r['busy']:.2f}"
+                  f" x {c / combined / r['busy']:.2f} of the ceiling while busy")
         print(f"  end to end per core: {c / w:,.0f} game frames/s = {c / w / PAPER_PER_CORE:.2f}x the paper's ~360 [>= 4x]")
         print(f"  memory per worker beyond the shared noise table: {r['worker_mb'] / 1024:.2f} GB [<= 1.5 GB]")
         if a and args.device != "cpu":

@@ -459,3 +459,25 @@ def test_train_recalibrate_flag_forgets_this_machines_calibration(tmp_path, monk
     calibrate._write("other", {"machine": {"cpu": "elsewhere"}, "seconds": {"2": 1.0}})
     CliRunner().invoke(cli, ["train", "--recalibrate", "--env", "NoSuchEnv", "--out", str(tmp_path / "run")])
     assert sorted(calibrate._read()) == ["other"]  # this machine's entries gone, another machine's kept
+
+
+def test_kept_padded_inputs_never_carry_one_forward_into_the_next():
+    """Padded conv inputs are kept per thread and shape; only their inside is written. A forward must give
+    the bits of a fresh buffer whatever ran before it (saturated frames, other weights), in or outside
+    inference mode."""
+    from deepga_cli.policies import torch_net
+
+    arch = atari_large()
+    policy = BatchedPolicy(arch)
+    rng = np.random.default_rng(7)
+    w = torch.from_numpy(np.stack([random_theta(arch, rng) for _ in range(2)]))
+    x = torch.from_numpy((random_obs(arch, rng, 2, 1) * 255).astype(np.uint8))
+    torch_net._PADDED.__dict__.clear()  # this thread's kept buffers: none
+    fresh = policy.forward(w, x, vector=True)
+    with torch.inference_mode():  # a buffer made here must still take writes outside inference mode
+        policy.forward(w * 3, torch.full_like(x, 255), vector=True)
+    assert torch.equal(policy.forward(w, x, vector=True), fresh)
+    kept = torch_net._PADDED.buffers
+    assert kept and all(b[:, :1].abs().sum() == 0 for b in kept.values())  # the top border of every pad: zeros
+    want = np.array([ref_forward(arch, w[k].numpy(), x[k, 0].numpy().astype(np.float32) / 255) for k in range(2)])
+    np.testing.assert_allclose(fresh[:, 0].numpy(), want, rtol=1e-4, atol=1e-5)

@@ -22,6 +22,7 @@ network as an ordinary `torch.nn.Module` for one genome.
 
 from __future__ import annotations
 
+import threading
 from collections.abc import Mapping
 from dataclasses import dataclass
 
@@ -36,6 +37,11 @@ from deepga_cli.genome.arch import Architecture, conv_out, same_pads
 _SHARED_ROWS: dict[tuple, tuple[int, int]] = {}  # BatchedPolicy.shared_rows: key -> (result, limit checked)
 _ALONE_OK: dict[tuple, bool] = {}  # BatchedPolicy._alone_ok: key -> one individual alone gets its batch bits
 ACTIVATIONS = {"relu": torch.relu_, "tanh": torch.tanh_, "linear": lambda x: x}  # in place: our buffers
+# The same activations written into `out` (a view: the inside of a padded input), the same bits as in place.
+_ACTIVATIONS_INTO = {"relu": lambda x, out: torch.clamp_min(x, 0.0, out=out), "tanh": lambda x, out: torch.tanh(x, out=out),
+                     "linear": lambda x, out: out.copy_(x)}
+_PADDED = threading.local()  # per thread: zero-bordered conv inputs by shape, whose border nothing writes
+_PADDED_KEEP_BYTES = 64 * 2**20  # kept per thread, at most (K x M varies with what is in play)
 _MODULE_ACTS = {"relu": torch.relu, "tanh": torch.tanh, "linear": lambda x: x}  # autograd-safe
 
 
@@ -77,9 +83,13 @@ def _plan(arch: Architecture) -> tuple[_Step, ...]:
     return tuple(steps)
 
 
-def scale_uint8(t: torch.Tensor) -> torch.Tensor:
-    """uint8 pixels as float32 in [0, 1]; the one definition, so frames scaled before or inside the net agree bit for bit."""
-    return t.to(torch.float32).div_(255.0)  # division, not * (1/255): the exact quotient
+def scale_uint8(t: torch.Tensor, out: torch.Tensor | None = None) -> torch.Tensor:
+    """uint8 pixels as float32 in [0, 1]; the one definition, so frames scaled before or inside the net agree bit for bit.
+
+    `out`, if given, is a float32 tensor (a view may do) of `t`'s shape that receives the result."""
+    if out is None:
+        return t.to(torch.float32).div_(255.0)  # division, not * (1/255): the exact quotient
+    return out.copy_(t).div_(255.0)  # the same conversion and the same division, in place
 
 
 def obs_to_input(obs, device="cpu") -> torch.Tensor:
@@ -203,12 +213,16 @@ class BatchedPolicy:
         K, M = x.shape[:2]
         x = x.reshape(K * M, *x.shape[2:])
         rows = M  # observations per individual in the dense layers
+        act = None  # a conv's activation, applied as the next layer reads its output (into its padding)
         for step in self._steps[start:]:
             w = weights[:, step.w_off : step.w_off + step.w_size]
             b = weights[:, step.b_off : step.b_off + step.units].unsqueeze(1)  # (K, 1, out)
             if step.kind == "conv":
-                x = conv_layer(x, w, b, step, K)
-            elif vector:
+                x, act = conv_layer(x, w, b, step, K, before=act), step.act
+                continue
+            if act is not None:
+                x, act = ACTIVATIONS[act](x), None
+            if vector:
                 # One row per matrix: torch's matrix-vector path, whose bits depend on that row alone
                 # (and not on K: checked by _alone_ok and tests/test_policies.py).
                 x, wk = x.reshape(K, rows, -1), w.view(K, *step.w_shape)
@@ -225,6 +239,8 @@ class BatchedPolicy:
                     rows, x = 2, x.expand(K, 2, x.shape[2]).contiguous()
                 x = torch.baddbmm(b, x, w.view(K, *step.w_shape))
             x = ACTIVATIONS[step.act](x)
+        if act is not None:  # a net ending in a conv
+            x = ACTIVATIONS[act](x)
         return x[:, :M].reshape(K, M, self.n_outputs)
 
     __call__ = forward
@@ -268,23 +284,56 @@ class BatchedPolicy:
         return out
 
 
-def conv_layer(x: torch.Tensor, w: torch.Tensor, b: torch.Tensor, step: _Step, K: int) -> torch.Tensor:
-    """One conv for K individuals: NHWC (K*M, H, W, C) -> (K*M, Ho, Wo, O) by im2col and baddbmm."""
+def conv_layer(x: torch.Tensor, w: torch.Tensor, b: torch.Tensor, step: _Step, K: int,
+               before: str | None = None) -> torch.Tensor:
+    """One conv for K individuals: NHWC (K*M, H, W, C) -> (K*M, Ho, Wo, O) pre-activations, by im2col and baddbmm.
+
+    `before`: the previous layer's activation, applied to `x` as it is read (x is then that layer's output,
+    ours to change). Raw uint8 images are scaled as `obs_to_input` scales them (the same bits), before
+    the patches, which repeat a pixel (k/s)^2 times: 4x fewer divisions for 8x8/4. A padded input is
+    written, scaled or activated, into the inside of a zero-bordered buffer kept per thread and shape
+    (on a CPU), so scaling or activating and padding are one pass and the border is never written again.
+    """
     k, s = step.kernel, step.stride
     top, bottom, left, right = step.pads
-    if x.dtype == torch.uint8:  # raw images: scaled elementwise as obs_to_input scales them (the same bits)
-        x = scale_uint8(x)  # before the patches, which repeat a pixel (k/s)^2 times: 4x fewer divisions for 8x8/4
-    if step.pads != (0, 0, 0, 0):
-        x = F.pad(x, (0, 0, left, right, top, bottom))  # explicit, so SAME may be asymmetric
+    n, h, wd, c = x.shape
+    if step.pads != (0, 0, 0, 0):  # explicit, so SAME may be asymmetric
+        padded = _padded((n, h + top + bottom, wd + left + right, c), x.device)
+        inside = padded[:, top : top + h, left : left + wd]
+        if x.dtype == torch.uint8:
+            scale_uint8(x, out=inside)
+        elif before is not None:
+            _ACTIVATIONS_INTO[before](x, inside)
+        else:
+            inside.copy_(x)
+        x = padded
+    elif x.dtype == torch.uint8:
+        x = scale_uint8(x).contiguous()
     else:
-        x = x.contiguous()
-    n, _, _, c = x.shape
+        x = (x if before is None else ACTIVATIONS[before](x)).contiguous()
     ho, wo = step.out_hw
-    sn, sh, sw, _ = x.stride()
-    patches = x.as_strided((n, ho, wo, k, k, c), (sn, sh * s, sw * s, sh, sw, 1))
+    sn, sh, sw, _ = x.stride()  # contiguous NHWC: sw == c, so a patch row's (kw, C) is one contiguous run
+    patches = x.as_strided((n, ho, wo, k, k * c), (sn, sh * s, sw * s, sh, 1))
     patches = patches.reshape(K, (n // K) * ho * wo, k * k * c)  # the one copy: im2col
     y = torch.baddbmm(b, patches, w.view(K, k * k * c, step.units))
     return y.view(n, ho, wo, step.units)
+
+
+def _padded(shape: tuple[int, ...], device: torch.device) -> torch.Tensor:
+    """A float32 tensor of `shape` whose border (what a conv's input does not fill) is zero: one kept per
+    thread and shape on a CPU (callers write only its inside), a fresh one elsewhere."""
+    if device.type != "cpu":
+        return torch.zeros(shape, dtype=torch.float32, device=device)
+    kept = getattr(_PADDED, "buffers", None)
+    if kept is None:
+        kept = _PADDED.buffers = {}
+    buffer = kept.get(shape)
+    if buffer is None:
+        if 4 * (sum(b.numel() for b in kept.values()) + np.prod(shape)) > _PADDED_KEEP_BYTES:
+            kept.clear()
+        with torch.inference_mode(False):  # a normal tensor: written in place in and outside inference mode
+            buffer = kept[shape] = torch.zeros(shape, dtype=torch.float32)
+    return buffer
 
 
 class _Net(nn.Module):
