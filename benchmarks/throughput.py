@@ -54,7 +54,9 @@ the share of the emulator-only rate reached (target >= 0.85).
 (a), (b) and (d) are measured in --repeats rounds (3), taken in turns, and
 each is its best round: on a shared VM a neighbour's busy minute then costs
 one round, not one part's figure (every round is printed). (c) runs once,
-after them.
+after them; then (a), (b) and (d) are measured once more, and the summary
+also gives (c)'s ratios against those: the VM's speed drifts over minutes,
+and limits measured on both sides of (c) bracket that drift.
 
 The default run takes about 15 minutes on 2 cores (~7 of them (c)); it uses
 the paper's 1 GB noise table from the cache (built on first use, ~1 min).
@@ -401,14 +403,26 @@ def main() -> None:
               f" ({r['overall']:,.0f} including start-up); generations {r['frames']} frames in {r['gen_s']} s;"
               f" workers busy {r['busy']:.2f} of the time; worker private memory peak {r['worker_mb']:,.0f} MB"
               f" ({_steal_since(t0)})")
+    after = None
+    if c and combined and d and args.device == "cpu":
+        # The same limits once more, right after (c): the VM's speed drifts over minutes, and the best rounds
+        # above were all taken before (c); a ratio against limits measured on both sides of it brackets the drift.
+        a2 = max(emulator_limit(args.game, w, args.seconds).values())
+        b2 = forward_limit(n_outputs, w, args.seconds, rows, 1)[0] * FRAMES_PER_STEP
+        d2 = naive(args.game, w, args.seconds)[0]
+        after = (1 / (1 / a2 + 1 / b2), d2)
+        print(f"right after (c), one round: a = {a2:,.0f}, b = {b2:,.0f}, ceiling {after[0]:,.0f}, d = {d2:,.0f}"
+              f" game frames/s")
     print(f"load average after {os.getloadavg()[0]:.2f}")
     print("summary (targets in brackets: issue 25's ratios, issue 4's per-core and memory figures):")
     if c:
         if d:
-            print(f"  (c) / (d), over the naive baseline: {c / d:.2f}x [>= 1.2x; issue 4 asked 4x]")
+            print(f"  (c) / (d), over the naive baseline: {c / d:.2f}x [>= 1.2x; issue 4 asked 4x]"
+                  + (f"; against (d) right after (c): {c / after[1]:.2f}x" if after else ""))
         if combined:
             print(f"  (c) / ceiling, efficiency: {c / combined:.2f} [>= 0.9] = workers busy {r['busy']:.2f}"
-                  f" x {c / combined / r['busy']:.2f} of the ceiling while busy")
+                  f" x {c / combined / r['busy']:.2f} of the ceiling while busy"
+                  + (f"; against the ceiling right after (c): {c / after[0]:.2f}" if after else ""))
         print(f"  end to end per core: {c / w:,.0f} game frames/s = {c / w / PAPER_PER_CORE:.2f}x the paper's ~360 [>= 4x]")
         print(f"  memory per worker beyond the shared noise table: {r['worker_mb'] / 1024:.2f} GB [<= 1.5 GB]")
         if a and args.device != "cpu":
