@@ -205,13 +205,15 @@ class _Lane:
         k = len(rows)
         obs = self.obs[self.grid.reshape(-1)]
         with torch.inference_mode():
+            x = torch.from_numpy(obs)
+            if runner.device != "cpu":  # nothing here waits for the GPU: pinned buffers, asynchronous copies
+                x = x.pin_memory().to(runner.device, non_blocking=True)
+            x = runner.input(x).reshape(k, m, *runner.arch.input_shape)
+            outs = [self._act(x, a, b, not several[a]) for a, b in _runs(several)]
+            out = outs[0] if len(outs) == 1 else torch.cat(outs)  # usually one kernel: no copy
             if runner.device == "cpu":
-                x = runner.input(torch.from_numpy(obs)).reshape(k, m, *runner.arch.input_shape)
-                self.out = torch.cat([self._act(x, a, b, not several[a]) for a, b in _runs(several)]).numpy()
-            else:  # nothing here waits for the GPU: pinned buffers, asynchronous copies, an event to wait on later
-                x = runner.input(torch.from_numpy(obs).pin_memory().to(runner.device, non_blocking=True))
-                x = x.reshape(k, m, *runner.arch.input_shape)
-                out = torch.cat([self._act(x, a, b, not several[a]) for a, b in _runs(several)])
+                self.out = out.numpy()
+            else:  # the actions come back while the CPU steps the other lane; an event to wait on later
                 self.out = torch.empty(out.shape, dtype=out.dtype, pin_memory=True)
                 self.out.copy_(out, non_blocking=True)
                 self.ready = torch.cuda.Event()
