@@ -481,3 +481,59 @@ def test_kept_padded_inputs_never_carry_one_forward_into_the_next():
     assert kept and all(b[:, :1].abs().sum() == 0 for b in kept.values())  # the top border of every pad: zeros
     want = np.array([ref_forward(arch, w[k].numpy(), x[k, 0].numpy().astype(np.float32) / 255) for k in range(2)])
     np.testing.assert_allclose(fresh[:, 0].numpy(), want, rtol=1e-4, atol=1e-5)
+
+
+# --- weight rows in transparent huge pages (where the bytes lie, never a value) ----------------------------------
+
+
+def _thp_mode() -> str | None:
+    try:
+        text = open("/sys/kernel/mm/transparent_hugepage/enabled").read()
+    except OSError:
+        return None
+    return text.split("[", 1)[1].split("]", 1)[0]
+
+
+def test_huge_page_rows_are_zeroed_writable_aligned_and_asked_for():
+    import mmap
+    import re
+
+    from deepga_cli.policies import hugepages
+
+    a = hugepages.zeros((3, 1 << 20))  # 12 MiB
+    assert a.shape == (3, 1 << 20) and a.dtype == np.float32 and a.flags["C_CONTIGUOUS"] and a.flags["WRITEABLE"]
+    assert not a.any()
+    a[1, 5] = 2.5
+    assert a.sum() == 2.5 and torch.from_numpy(a)[1, 5] == 2.5  # torch sees the same bytes, no copy
+    small = hugepages.zeros((10,))  # under one huge page: an ordinary array
+    assert small.shape == (10,) and not small.any()
+    if getattr(mmap, "MADV_HUGEPAGE", None) is None:
+        return  # not Linux: np.zeros, nothing was asked
+    assert a.ctypes.data % hugepages.HUGE_PAGE == 0
+    if _thp_mode() not in ("madvise", "always"):
+        return  # the kernel gives none: the advice is a no-op
+    start, inside = a.ctypes.data, False
+    for block in open("/proc/self/smaps").read().split("\n"):
+        m = re.match(r"^([0-9a-f]+)-([0-9a-f]+) ", block)
+        if m:
+            inside = int(m[1], 16) <= start < int(m[2], 16)
+        elif inside and block.startswith("THPeligible:"):
+            assert block.split()[1] == "1", block  # the mapping took the advice
+            break
+    else:
+        pytest.fail("the array's mapping was not found in /proc/self/smaps")
+
+
+def test_the_forward_gives_the_same_bits_from_huge_page_rows():
+    from deepga_cli.policies import hugepages
+
+    arch = nature_dqn(n_outputs=6)
+    policy = BatchedPolicy(arch)
+    gen = torch.Generator().manual_seed(3)
+    plain = torch.randn(2, arch.n_params, generator=gen) * 0.05
+    huge = torch.from_numpy(hugepages.zeros((2, arch.n_params)))
+    huge.copy_(plain)
+    x = torch.randint(0, 256, (2, 1, *arch.input_shape), generator=gen, dtype=torch.uint8)
+    with torch.inference_mode():
+        for vector in (True, False):
+            assert torch.equal(policy(plain, x, vector=vector), policy(huge, x, vector=vector))

@@ -24,6 +24,7 @@ from deepga_cli.genome.arch import Architecture
 from deepga_cli.genome.decode import ParentCache
 from deepga_cli.genome.genome import Genome
 from deepga_cli.genome.noise import NoiseTable
+from deepga_cli.policies import hugepages
 from deepga_cli.policies.sparse import BackgroundPolicy
 from deepga_cli.policies.torch_net import BatchedPolicy, obs_to_input
 
@@ -118,7 +119,7 @@ class _Lane:
         self.slots = make_slots(env_spec, n_slots, max_frames)
         arch, device = runner.arch, runner.device
         rows = max(n_slots, runner.min_rows)
-        self.weights = np.zeros((rows, arch.n_params), dtype=np.float32)
+        self.weights = hugepages.zeros((rows, arch.n_params))  # streamed every step: 2 MiB pages where offered
         self.weights_t = torch.from_numpy(self.weights) if device == "cpu" else torch.zeros(
             rows, arch.n_params, device=device)
         self.obs = np.zeros((n_slots,) + tuple(self.slots.obs_shape), dtype=self.slots.obs_dtype)
