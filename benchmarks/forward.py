@@ -5,8 +5,9 @@ torch thread (as every evaluation worker runs), one observation per
 individual (a training episode's shape):
 
 - the whole forward: `BatchedPolicy` with K individuals in play (K = 1, 2
-  and the machine's calibrated choice, `deepga_cli.policies.calibrate`),
-  uint8 frames in, actions out, with the kernel a genome's only episode
+  and the machine's calibrated choice for Frostbite, `deepga_cli.engine.calibrate`),
+  uint8 frames in, actions out, the weights as a worker's lane keeps them
+  (in huge pages where offered, `deepga_cli.policies.hugepages`), with the kernel a genome's only episode
   takes (`vector=True`: a matrix-vector product per observation) and, for
   K = 1, the one episodes of a genome played together take (`vector=False`:
   a matrix product of at least 2 rows); against `module_from_flat`'s ordinary
@@ -49,7 +50,9 @@ import torch
 import torch.nn.functional as F
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # run from a checkout, installed or not
-from deepga_cli.policies import calibrate  # noqa: E402
+from deepga_cli.engine import calibrate  # noqa: E402
+from deepga_cli.envs import resolve_env  # noqa: E402
+from deepga_cli.policies import hugepages  # noqa: E402
 from deepga_cli.policies.registry import atari_large, nature_dqn  # noqa: E402
 from deepga_cli.policies.torch_net import BatchedPolicy, conv_layer, _plan, module_from_flat  # noqa: E402
 
@@ -99,7 +102,8 @@ def whole(arch, rounds: int, seconds: float, rows: int) -> list[tuple[str, float
     """(method, CPU seconds per individual forward) for the whole net, and the bits check."""
     gen = torch.Generator().manual_seed(0)
     ks = sorted({1, 2, rows})
-    weights = torch.randn(max(ks), arch.n_params, generator=gen) * 0.02
+    weights = torch.from_numpy(hugepages.zeros((max(ks), arch.n_params)))  # as a worker's lane keeps them
+    weights.normal_(0.0, 0.02, generator=gen)
     frames = torch.randint(0, 256, (max(ks), 1, *arch.input_shape), generator=gen, dtype=torch.uint8)
     policy = BatchedPolicy(arch)
     net = module_from_flat(arch, weights[0].numpy())
@@ -175,7 +179,7 @@ def main() -> None:
     load, ticks = os.getloadavg()[0], _ticks()
     print(f"one torch thread; CPU time of this process; best of {args.rounds} rounds; load average before {load:.2f}")
     for arch in (atari_large(n_outputs=18), nature_dqn(n_outputs=18)):
-        rows = calibrate.individuals_in_play(arch, 16)
+        rows = calibrate.individuals_in_play(arch, resolve_env("Frostbite"), 16)  # calibrated as Frostbite plays
         print(f"\n{arch.name}: {arch.n_params:,} parameters ({arch.n_params * 4 / 2**20:.1f} MiB),"
               f" {rows} individuals in play per worker on this machine (calibrated, of 16 slots)")
         per = whole(arch, args.rounds, args.seconds, rows)

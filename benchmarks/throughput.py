@@ -10,7 +10,7 @@ net and Frostbite, with W processes (default: one per core):
 (b) the forward limit: `BatchedPolicy` alone in W processes of one torch
     thread, as many individuals with distinct weights as a deepga worker
     keeps in play (`play_rows`: measured once per machine, see
-    `deepga_cli/policies/calibrate.py`), one observation each (M = 1), as
+    `deepga_cli/engine/calibrate.py`), one observation each (M = 1), as
     game frames/s (4 frames per forward); and, for information, with 16
     individuals and with G episodes of each individual sharing its forward
     (G = what `BatchedPolicy.shared_rows` allows here, up to 8: the shape of
@@ -28,7 +28,13 @@ net and Frostbite, with W processes (default: one per core):
 (d) the naive baseline: gymnasium's `ALE/Frostbite-v5` with its
     `AtariPreprocessing` and `FrameStackObservation` wrappers, one episode at a
     time per process, one torch module per individual built from its flat
-    weights, one forward per step; W processes.
+    weights, one forward per step; W processes;
+(e) the interleaved limit: W processes each running the bare loop a worker
+    runs, with nothing else (no decode, queues or bookkeeping): the forward
+    of its individuals in play, then the emulator step of their slots, ended
+    episodes refilled. Below the ceiling by what alternating the two costs on
+    one core (each evicts the caches the other warmed); (c) / (e) is what
+    deepga itself loses: its bookkeeping and its waits at phase ends.
 
 Printed first: the settings chosen on this machine (individuals in play per
 worker and the calibration's CPU time per forward for each candidate,
@@ -51,10 +57,10 @@ forwarding all workers' slots on the GPU, (c) a run with ``--device cuda``
 (each worker's two lanes take turns on the GPU), and the summary adds (c) / (a),
 the share of the emulator-only rate reached (target >= 0.85).
 
-(a), (b) and (d) are measured in --repeats rounds (3), taken in turns, and
+(a), (b), (d) and (e) are measured in --repeats rounds (3), taken in turns, and
 each is its best round: on a shared VM a neighbour's busy minute then costs
 one round, not one part's figure (every round is printed). (c) runs once,
-after them; then (a), (b) and (d) are measured once more, and the summary
+after them; then (a), (b), (d) and (e) are measured once more, and the summary
 also gives (c)'s ratios against those: the VM's speed drifts over minutes,
 and limits measured on both sides of (c) bracket that drift.
 
@@ -85,8 +91,9 @@ import torch  # noqa: E402
 from deepga_cli.engine import run as run_mod  # noqa: E402
 from deepga_cli.engine.config import RunOptions, TrainConfig  # noqa: E402
 from deepga_cli.engine.worker import one_torch_thread, play_rows  # noqa: E402
-from deepga_cli.envs import env_info, resolve_env  # noqa: E402
-from deepga_cli.policies import calibrate  # noqa: E402
+from deepga_cli.envs import env_info, make_slots, resolve_env  # noqa: E402
+from deepga_cli.engine import calibrate  # noqa: E402
+from deepga_cli.policies import hugepages  # noqa: E402
 from deepga_cli.policies.registry import atari_large  # noqa: E402
 from deepga_cli.policies.torch_net import BatchedPolicy, module_from_flat  # noqa: E402
 
@@ -170,7 +177,8 @@ def _forward_worker(n_outputs: int, rows: int, m: int, seconds: float, seed: int
     torch.set_num_threads(1)
     policy = BatchedPolicy(atari_large(n_outputs=n_outputs), device)
     gen = torch.Generator().manual_seed(seed)
-    weights = (torch.randn(rows, policy.n_params, generator=gen) * 0.01).to(device)
+    weights = torch.from_numpy(hugepages.zeros((rows, policy.n_params)))  # as a worker's lane keeps them
+    weights = weights.normal_(0.0, 0.01, generator=gen).to(device)
     obs = torch.randint(0, 256, (rows, m, 84, 84, 4), generator=gen, dtype=torch.uint8)
     with torch.inference_mode():  # uint8 frames go in as the worker passes them (the net scales its patches)
         vector = m == 1  # a genome's only episode: the matrix-vector kernel; several: one matrix product
@@ -191,6 +199,29 @@ def forward_limit(n_outputs: int, workers: int, seconds: float, rows: int, m: in
         return n / s, n / cpu
     out = _parallel(_forward_worker, [(n_outputs, rows, m, seconds, i) for i in range(workers)])
     return sum(n / s for n, s, _ in out), sum(n / cpu for n, _, cpu in out)
+
+
+# (e) the interleaved limit --------------------------------------------------------------------------------------
+
+def _interleaved_worker(game: str, rows: int, seconds: float, seed: int) -> tuple[int, float]:
+    """(game frames, seconds) of the bare loop a worker runs: `rows` individuals' forward, then their env step."""
+    torch.set_num_threads(1)
+    spec = resolve_env(game)
+    slots = make_slots(spec, SLOTS)
+    policy = BatchedPolicy(atari_large(n_outputs=slots.n_actions))
+    gen = torch.Generator().manual_seed(seed)
+    weights = torch.from_numpy(hugepages.zeros((rows, policy.n_params))).normal_(0.0, 0.05, generator=gen)
+    try:
+        _, frames, _, wall = calibrate.play_loop(policy, slots, weights, rows, seconds, iter(range(seed * 10**6, 10**9)))
+        return frames, wall
+    finally:
+        slots.close()
+
+
+def interleaved_limit(game: str, workers: int, seconds: float, rows: int) -> float:
+    """Game frames/s of W processes each alternating the forward of `rows` individuals and their emulator step,
+    with nothing else: what (a) and (b) give together on one core once each evicts the other's caches."""
+    return sum(f / s for f, s in _parallel(_interleaved_worker, [(game, rows, seconds, i + 1) for i in range(workers)]))
 
 
 # (c) deepga end to end -----------------------------------------------------------------------------------------
@@ -324,7 +355,7 @@ def main() -> None:
     parser.add_argument("--device", default="cpu", choices=["cpu", "cuda"], help="where (b) and (c) run forwards")
     parser.add_argument("--cache-dir", type=Path, default=None, help="noise table cache [~/.cache/deepga]")
     parser.add_argument("--noise-length", type=int, default=None, help="a prefix of the paper's table (smoke tests)")
-    parser.add_argument("--skip", default="", help="comma list of parts not to run: a,b,c,d")
+    parser.add_argument("--skip", default="", help="comma list of parts not to run: a,b,c,d,e")
     args = parser.parse_args()
     if args.repeats < 1:
         parser.error(f"--repeats must be at least 1, got {args.repeats}")
@@ -335,11 +366,13 @@ def main() -> None:
     print(f"net: atari-large ({atari_large(n_outputs=n_outputs).n_params:,} parameters), {args.game}, {SLOTS} slots per worker")
     a = b = c = d = None
     arch = atari_large(n_outputs=n_outputs)
-    rows = play_rows(arch, args.device, SLOTS)
+    spec = resolve_env(args.game)
+    rows = play_rows(arch, args.device, SLOTS, spec)
     with one_torch_thread():  # as the workers decide it
         shared_m = BatchedPolicy(arch, args.device).shared_rows(max(1, args.group))
-    print(f"settings chosen on this machine: {_settings(arch, rows, shared_m, args.device)}")
-    runs: dict[str, list[tuple[float, float]]] = {k: [] for k in ("snapshot", "vector", "fwd", "wide", "shared", "naive")}
+    print(f"settings chosen on this machine: {_settings(arch, spec, rows, shared_m, args.device)}")
+    runs: dict[str, list[tuple[float, float]]] = {k: [] for k in ("snapshot", "vector", "fwd", "wide", "shared", "naive",
+                                                                   "inter")}
     steal = {}
     for _ in range(args.repeats):  # the limits in turns, so a noisy minute hits one round, not one part
         if "a" not in skip:
@@ -359,6 +392,11 @@ def main() -> None:
             t0 = _cpu_times()
             runs["naive"].append(naive(args.game, w, args.seconds))
             steal.setdefault("d", []).append(_steal_since(t0))
+        if "e" not in skip and args.device == "cpu":
+            t0 = _cpu_times()
+            rate = interleaved_limit(args.game, w, args.seconds, rows)
+            runs["inter"].append((rate, rate))
+            steal.setdefault("e", []).append(_steal_since(t0))
 
     def best(key: str, cpu: bool = False) -> float:
         return max(r[cpu] for r in runs[key])
@@ -394,6 +432,12 @@ def main() -> None:
         d = best("naive")
         print(f"(d) naive baseline, gymnasium env + one torch module forward per step, {w} processes: {d:,.0f} game frames/s"
               f" ({best('naive', cpu=True):,.0f} per CPU second; rounds {each('naive')}; {', '.join(steal['d'])})")
+    e = best("inter") if runs["inter"] else None
+    if e:
+        print(f"(e) interleaved limit, {w} processes each alternating the forward of its {rows} individual"
+              f"{'s' if rows > 1 else ''} in play and their emulator step, nothing else: {e:,.0f} game frames/s"
+              + (f" = {e / combined:.2f} of the ceiling (each evicts the other's caches)" if combined else "")
+              + f" (rounds {each('inter')}; {', '.join(steal['e'])})")
     if "c" not in skip:
         t0 = _cpu_times()
         r = end_to_end(args)
@@ -410,9 +454,10 @@ def main() -> None:
         a2 = max(emulator_limit(args.game, w, args.seconds).values())
         b2 = forward_limit(n_outputs, w, args.seconds, rows, 1)[0] * FRAMES_PER_STEP
         d2 = naive(args.game, w, args.seconds)[0]
-        after = (1 / (1 / a2 + 1 / b2), d2)
+        e2 = interleaved_limit(args.game, w, args.seconds, rows) if e else None
+        after = (1 / (1 / a2 + 1 / b2), d2, e2)
         print(f"right after (c), one round: a = {a2:,.0f}, b = {b2:,.0f}, ceiling {after[0]:,.0f}, d = {d2:,.0f}"
-              f" game frames/s")
+              + (f", e = {e2:,.0f}" if e2 else "") + " game frames/s")
     print(f"load average after {os.getloadavg()[0]:.2f}")
     print("summary (targets in brackets: issue 25's ratios, issue 4's per-core and memory figures):")
     if c:
@@ -423,6 +468,10 @@ def main() -> None:
             print(f"  (c) / ceiling, efficiency: {c / combined:.2f} [>= 0.9] = workers busy {r['busy']:.2f}"
                   f" x {c / combined / r['busy']:.2f} of the ceiling while busy"
                   + (f"; against the ceiling right after (c): {c / after[0]:.2f}" if after else ""))
+        if e:
+            print(f"  (c) / (e), against the bare interleaved loop: {c / e:.2f} (deepga's own cost: bookkeeping,"
+                  f" decode, queues, and the workers' waits at phase ends)"
+                  + (f"; against (e) right after (c): {c / after[2]:.2f}" if after and after[2] else ""))
         print(f"  end to end per core: {c / w:,.0f} game frames/s = {c / w / PAPER_PER_CORE:.2f}x the paper's ~360 [>= 4x]")
         print(f"  memory per worker beyond the shared noise table: {r['worker_mb'] / 1024:.2f} GB [<= 1.5 GB]")
         if a and args.device != "cpu":
@@ -438,16 +487,16 @@ def _relative(rate: float, base: float) -> str:
     return f"{rate / base:.2f}x faster" if rate >= base else f"{base / rate:.2f}x slower"
 
 
-def _settings(arch, rows: int, shared_m: int, device: str) -> str:
+def _settings(arch, spec, rows: int, shared_m: int, device: str) -> str:
     """The speed settings deepga picked here, and what the calibration measured."""
     if device != "cpu":
         return f"{device}: every slot in play; up to {shared_m} episodes per shared forward"
-    found = calibrate.entry(arch)
+    found = calibrate.entry(arch, spec)
     measured = ""
     if found is not None:
         per = ", ".join(f"K={k} {1e3 * s:.2f}" for k, s in sorted(found["seconds"].items(), key=lambda kv: int(kv[0])))
-        measured = (f" (calibrated {found['measured']} with {found['threads']} threads, CPU ms per individual"
-                    f" forward: {per}; `deepga train --recalibrate` measures again)")
+        measured = (f" (calibrated {found['measured']} in {found['workers']} processes, CPU ms per individual step,"
+                    f" forward and env step: {per}; `deepga train --recalibrate` measures again)")
     return (f"{rows} individual{'s' if rows > 1 else ''} in play per worker{measured}; up to {shared_m} episodes"
             f" of one individual per forward (`shared_rows`); 1 torch thread per worker;"
             f" CPU kernels {torch.backends.cpu.get_cpu_capability()}")

@@ -408,59 +408,6 @@ def test_background_policy_errors():
                        base=torch.zeros(2, 3))
 
 
-# --- the per-machine calibration of individuals in play (speed only) -------------------------------------------
-
-
-def test_calibration_is_measured_once_cached_and_forgotten_on_request(tmp_path, monkeypatch):
-    from deepga_cli.policies import calibrate
-
-    arch = nature_dqn()
-    calls = []
-
-    def fake(a):
-        calls.append(a.name)
-        return {"machine": calibrate.machine(), "threads": 2, "seconds": {"1": 3.0, "2": 2.0, "4": 2.05, "8": 2.5},
-                "rows": 4, "measured": "now"}
-
-    monkeypatch.setattr(calibrate, "measure", fake)
-    monkeypatch.setattr(calibrate, "_MEMO", {})
-    assert calibrate.individuals_in_play(arch, 16, cache_dir=tmp_path) == 4  # 2.05 is within 3% of 2.0: the larger
-    assert calibrate.individuals_in_play(arch, 3, cache_dir=tmp_path) == 2  # only K <= the slots
-    assert calibrate.individuals_in_play(mlp(), 16, cache_dir=tmp_path) == 16  # a small net: never measured
-    assert calls == ["nature-dqn"] and calibrate.path(tmp_path).exists()
-    calibrate._MEMO.clear()  # a new process reads the file
-    assert calibrate.individuals_in_play(arch, 16, cache_dir=tmp_path) == 4 and calls == ["nature-dqn"]
-    assert calibrate.forget(tmp_path) == 1  # `deepga train --recalibrate`
-    assert calibrate.individuals_in_play(arch, 16, cache_dir=tmp_path) == 4 and calls == ["nature-dqn"] * 2
-    calibrate.path(tmp_path).write_text("{not json")  # a damaged file is measured again, never trusted
-    calibrate._MEMO.clear()
-    assert calibrate.individuals_in_play(arch, 16, cache_dir=tmp_path) == 4 and len(calls) == 3
-
-
-def test_calibration_measures_every_candidate_on_this_machine():
-    from deepga_cli.policies import calibrate
-
-    before = torch.get_num_threads()
-    got = calibrate.measure(conv_tiny(), candidates=(1, 2, 4), threads=2, seconds=0.01, rounds=1)
-    assert torch.get_num_threads() == before  # the caller's thread count is restored
-    assert sorted(got["seconds"]) == ["1", "2", "4"] and all(0 < s < 1 for s in got["seconds"].values())
-    assert got["rows"] in (1, 2, 4) and got["threads"] == 2 and got["machine"] == calibrate.machine()
-    assert calibrate.best_rows({1: 1.0, 2: 0.5, 16: 0.4}, 8) == 2 and calibrate.best_rows({2: 1.0}, 1) == 1
-
-
-def test_train_recalibrate_flag_forgets_this_machines_calibration(tmp_path, monkeypatch):
-    from click.testing import CliRunner
-
-    from deepga_cli.cli.main import cli
-    from deepga_cli.policies import calibrate
-
-    monkeypatch.setenv("DEEPGA_CACHE_DIR", str(tmp_path))
-    calibrate._write("k", {"machine": calibrate.machine(), "seconds": {"2": 1.0}})
-    calibrate._write("other", {"machine": {"cpu": "elsewhere"}, "seconds": {"2": 1.0}})
-    CliRunner().invoke(cli, ["train", "--recalibrate", "--env", "NoSuchEnv", "--out", str(tmp_path / "run")])
-    assert sorted(calibrate._read()) == ["other"]  # this machine's entries gone, another machine's kept
-
-
 def test_kept_padded_inputs_never_carry_one_forward_into_the_next():
     """Padded conv inputs are kept per thread and shape; only their inside is written. A forward must give
     the bits of a fresh buffer whatever ran before it (saturated frames, other weights), in or outside

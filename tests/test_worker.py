@@ -63,24 +63,23 @@ def test_grouped_atari_episodes_equal_one_at_a_time(table):
 def test_individuals_in_play_never_change_outcomes(table, monkeypatch, tmp_path):
     """However many individuals a CPU worker keeps in play (1, 2 or 8: what a machine's calibration may pick),
     every episode's score and frames are the same; a GPU fills every slot, a small net every slot."""
-    from deepga_cli.engine import worker
-    from deepga_cli.policies import calibrate
+    from deepga_cli.engine import calibrate, worker
 
     spec = resolve_env("Frostbite")
     arch = nature_dqn(n_outputs=env_info(spec).n_outputs)
-    assert worker.play_rows(arch, "cuda", 16) == 16 and worker.play_rows(mlp_small(), "cpu", 16) == 16
+    assert worker.play_rows(arch, "cuda", 16, spec) == 16 and worker.play_rows(mlp_small(), "cpu", 16, spec) == 16
     monkeypatch.setenv("DEEPGA_CACHE_DIR", str(tmp_path))  # a machine never calibrated: measured (here, faked) once
     monkeypatch.setattr(calibrate, "_MEMO", {})
-    monkeypatch.setattr(calibrate, "measure", lambda a: {"machine": calibrate.machine(), "rows": 2,
-                                                         "seconds": {"1": 1.0, "2": 0.5, "4": 0.9}})
-    assert worker.play_rows(arch, "cpu", 16) == 2 and worker.play_rows(arch, "cpu", 1) == 1
+    monkeypatch.setattr(calibrate, "measure", lambda a, s: {"machine": calibrate.machine(), "rows": 2,
+                                                            "seconds": {"1": 1.0, "2": 0.5, "4": 0.9}})
+    assert worker.play_rows(arch, "cpu", 16, spec) == 2 and worker.play_rows(arch, "cpu", 1, spec) == 1
     assert (tmp_path / "calibration.json").exists()
     parent = Genome(7, (11,), (0.05,))
     work = [(parent.child(3000 + i, 0.05), n) for i, n in enumerate((1, 1, 1, 4, 1, 1))]
     eps = episodes(work)
     alone, _ = play(spec, arch, table, eps, n_slots=1, parents=[parent])
     for k in (1, 2, 8):
-        monkeypatch.setattr(worker, "play_rows", lambda arch, device, n_slots, k=k: min(k, n_slots))
+        monkeypatch.setattr(worker, "play_rows", lambda arch, device, n_slots, env_spec, k=k: min(k, n_slots))
         got, counts = play(spec, arch, table, eps, n_slots=8, group=4, parents=[parent])
         assert got == alone, k
         assert counts["rows"] <= k * counts["forwards"], (k, counts)  # never more individuals in one forward

@@ -143,7 +143,7 @@ def _speed_options(f):
 
 def _recalibrate(ctx, param, value) -> None:
     if value:
-        from deepga_cli.policies import calibrate  # here: it loads torch
+        from deepga_cli.engine import calibrate  # here: it loads torch
 
         calibrate.forget()
 

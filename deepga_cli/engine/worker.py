@@ -51,20 +51,21 @@ def check_device(device: str) -> None:
                           f"{torch.__version__} sees none; use --device cpu")
 
 
-def play_rows(arch: Architecture, device: str, n_slots: int) -> int:
-    """How many individuals a worker plays at once (each may play several episodes in its row).
+def play_rows(arch: Architecture, device: str, n_slots: int, env_spec) -> int:
+    """How many individuals a worker playing `env_spec` plays at once (each may play several episodes in its row).
 
-    Each step reads the weights of every individual in play. On a CPU, how
-    many big nets' weights stay in the caches while every core does the same
-    depends on the machine, so it is measured once per machine and net
-    (`deepga_cli.policies.calibrate`; `deepga train --recalibrate` measures
+    Each step reads the weights of every individual in play, then steps
+    their envs. On a CPU, how many big nets' weights are best streamed at
+    once, between emulator steps, with every core doing the same, depends on
+    the machine, so it is measured once per machine, net and env
+    (`deepga_cli.engine.calibrate`; `deepga train --recalibrate` measures
     again); small nets and a GPU fill every slot. Outcomes never depend on it.
     """
-    from deepga_cli.policies.calibrate import individuals_in_play
+    from deepga_cli.engine.calibrate import individuals_in_play
 
     if device != "cpu":
         return n_slots
-    return individuals_in_play(arch, n_slots)
+    return individuals_in_play(arch, env_spec, n_slots)
 
 
 NORM_CLIP = 5.0  # normalised inputs are clipped to [-5, 5], as the paper's code did
@@ -298,7 +299,7 @@ class EpisodeRunner:
         lanes = max(1, min(lanes, n_slots))
         sizes = [n_slots // lanes + (i < n_slots % lanes) for i in range(lanes)]
         self.max_group = max(1, min(group, min(sizes)))  # episodes of one genome per weight row, at most
-        self.max_rows = play_rows(arch, device, min(sizes))  # individuals in play per lane, at most
+        self.max_rows = play_rows(arch, device, min(sizes), env_spec)  # individuals in play per lane, at most
         self.cache = None if table is None else ParentCache(arch, table, capacity=64, threads=1)  # None: weights only
         self.counts = {"forwards": 0, "rows": 0, "observations": 0}  # forward calls, weight rows read, slots played
         self.lanes = [_Lane(self, env_spec, size, max_frames) for size in sizes]
