@@ -61,6 +61,14 @@ def test_a_failed_timing_process_is_one_clear_error():
         calibrate.measure(conv_tiny(), bogus, candidates=(1,), workers=1, seconds=0.01, rounds=1)
 
 
+def test_a_hung_timing_process_is_killed_and_one_clear_error(monkeypatch):
+    monkeypatch.setattr(calibrate, "TIMEOUT_S", 0.3)  # shorter than a timing process takes to start
+    spec = resolve_env("Frostbite")
+    with pytest.raises(calibrate.CalibrationError, match=r"exit code -9"):
+        calibrate.measure(conv_tiny(n_outputs=env_info(spec).n_outputs, output="argmax"), spec, candidates=(1,),
+                          workers=1, seconds=0.01, rounds=1)
+
+
 def test_train_recalibrate_flag_forgets_this_machines_calibration(tmp_path, monkeypatch):
     from click.testing import CliRunner
 

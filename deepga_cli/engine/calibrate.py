@@ -43,6 +43,7 @@ import os
 import platform
 import subprocess
 import sys
+import threading
 import time
 from dataclasses import asdict
 from pathlib import Path
@@ -69,6 +70,7 @@ MIN_STEPS = 3  # steps per candidate per round, however slow
 TIE = 0.03  # within 3% of the least time per individual, the larger K wins
 MAX_BYTES = 2 << 30  # weights allocated at once while measuring, over all processes
 MAX_WORKERS = 8  # timing processes (one per core, up to this many)
+TIMEOUT_S = 600.0  # a timing process still running after this is killed (~12 s on the development VM)
 
 _MEMO: dict[str, dict] = {}  # key -> entry, for this process
 
@@ -186,23 +188,27 @@ def measure(arch: Architecture, spec: EnvSpec, candidates=CANDIDATES, workers: i
     job = {"arch": arch.to_json(), "env": asdict(spec), "candidates": candidates, "seconds": seconds, "rounds": rounds}
     procs = [subprocess.Popen([sys.executable, "-m", "deepga_cli.engine.calibrate"], stdin=subprocess.PIPE,
                               stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True) for _ in range(workers)]
+    watchdog = threading.Timer(TIMEOUT_S, lambda: [p.kill() for p in procs])  # a hung process fails, never hangs us
+    watchdog.daemon = True
+    watchdog.start()
     try:
         for i, proc in enumerate(procs):
             proc.stdin.write(json.dumps(dict(job, seed=i)) + "\n")
             proc.stdin.flush()
         for proc in procs:  # all built: start timing together, as the workers of a run play together
-            if proc.stdout.readline().strip() != "ready":
-                _fail(proc)
+            if not any(line.strip() == "ready" for line in iter(proc.stdout.readline, "")):  # a library may print too
+                _fail(proc, proc.communicate()[1])
         for proc in procs:
             proc.stdin.write("go\n")
             proc.stdin.flush()
         found = []
         for proc in procs:
-            out, _ = proc.communicate()
+            out, err = proc.communicate()
             if proc.returncode != 0:
-                _fail(proc)
-            found.append(json.loads(out))
+                _fail(proc, err)
+            found.append(json.loads(out.strip().splitlines()[-1]))
     finally:
+        watchdog.cancel()
         for proc in procs:
             if proc.poll() is None:
                 proc.kill()
@@ -213,9 +219,9 @@ def measure(arch: Architecture, spec: EnvSpec, candidates=CANDIDATES, workers: i
             "measured": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())}
 
 
-def _fail(proc: subprocess.Popen):
-    proc.kill()
-    err = (proc.communicate()[1] or "").strip().splitlines()
+def _fail(proc: subprocess.Popen, err: str):
+    proc.wait()
+    err = (err or "").strip().splitlines()
     raise CalibrationError(f"the calibration of individuals in play failed (exit code {proc.returncode}):"
                            f" {err[-1] if err else 'no output'}; `deepga train --recalibrate` measures again")
 
