@@ -79,3 +79,30 @@ def test_train_recalibrate_flag_forgets_this_machines_calibration(tmp_path, monk
     calibrate._write("other", {"machine": {"cpu": "elsewhere"}, "seconds": {"2": 1.0}})
     CliRunner().invoke(cli, ["train", "--recalibrate", "--env", "NoSuchEnv", "--out", str(tmp_path / "run")])
     assert sorted(calibrate._read()) == ["other"]  # this machine's entries gone, another machine's kept
+
+
+def test_train_says_when_it_calibrates_and_calibrates_once(tmp_path, monkeypatch, noise_cache):
+    from click.testing import CliRunner
+
+    from deepga_cli.cli.main import cli
+
+    calls = []
+
+    def fake(a, spec):
+        calls.append(a.name)
+        return {"machine": calibrate.machine(), "workers": 2, "seconds": {"1": 1.0, "2": 0.9}, "rows": 2,
+                "measured": "now"}
+
+    monkeypatch.setenv("DEEPGA_CACHE_DIR", str(tmp_path))  # a machine never calibrated
+    monkeypatch.setattr(calibrate, "measure", fake)
+    monkeypatch.setattr(calibrate, "_MEMO", {})
+    args = ["train", "--env", "Frostbite", "--arch", "nature-dqn", "--population", "2", "--truncation", "1",
+            "--elite-candidates", "1", "--elite-episodes", "1", "--generations", "1", "--max-episode-frames", "60",
+            "--noise-length", str(1 << 22), "--cache-dir", str(noise_cache), "--workers", "1", "--slots", "2",
+            "--test-episodes", "0"]
+    first = CliRunner().invoke(cli, args + ["--out", str(tmp_path / "a")])
+    assert first.exit_code == 0, first.output
+    assert "measuring how many individuals a worker keeps in play" in first.output and calls == ["nature-dqn"]
+    second = CliRunner().invoke(cli, args + ["--out", str(tmp_path / "b")])
+    assert second.exit_code == 0, second.output
+    assert "measuring" not in second.output and calls == ["nature-dqn"]  # cached: measured once, said once

@@ -264,6 +264,7 @@ def _drive(run, con, quiet: bool, checkpoint_every: float = 60.0, log_kinds=()) 
     from deepga_cli.engine import run as run_mod
     from deepga_cli.engine.loggers import for_run
 
+    _calibrate(run, con, quiet)
     display = TrainDisplay(con, run, quiet)
     with StopOnSignal() as stop, for_run(log_kinds, run) as loggers, display:
         for record in run_mod.train(run, progress=display.episode, stop=stop.event, checkpoint_every=checkpoint_every):
@@ -275,6 +276,20 @@ def _drive(run, con, quiet: bool, checkpoint_every: float = 60.0, log_kinds=()) 
                    f" continue with: deepga resume {run.folder}", err=True)
         sys.exit(stop.exit_code)
     display.summary()
+
+
+def _calibrate(run, con, quiet: bool) -> None:
+    """Measure how many individuals a CPU worker keeps in play before the progress starts, saying so: the first
+    run of a big net on a machine (speed only; `--recalibrate` measures again)."""
+    if run.options.device != "cpu" or run.options.ray:
+        return
+    from deepga_cli.engine import calibrate
+
+    if calibrate.needed(run.arch, run.env_spec):
+        if not quiet:
+            con.print(f"measuring how many individuals a worker keeps in play on this machine ({run.arch.name} on"
+                      f" {run.env_spec.name}; once per machine, net and env, ~10 s on 2 cores) ...")
+        calibrate.entry(run.arch, run.env_spec)
 
 
 @click.command("envs")

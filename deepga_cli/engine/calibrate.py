@@ -51,6 +51,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from deepga_cli.engine.lifetime import watch_parent
 from deepga_cli.envs import EnvSpec, make_slots
 from deepga_cli.errors import DeepgaError
 from deepga_cli.genome.arch import Architecture
@@ -154,6 +155,12 @@ def entry(arch: Architecture, spec: EnvSpec, cache_dir=None) -> dict | None:
         _write(key, found, cache_dir)
     _MEMO[key] = found
     return found
+
+
+def needed(arch: Architecture, spec: EnvSpec, cache_dir=None) -> bool:
+    """Whether `entry` would measure now: a big net with no measurement for this machine and `spec` yet."""
+    key = _key(arch, spec)
+    return arch.n_params * 4 >= BIG_NET_BYTES and key not in _MEMO and key not in _read(cache_dir)
 
 
 def individuals_in_play(arch: Architecture, spec: EnvSpec, n_slots: int, cache_dir=None) -> int:
@@ -261,6 +268,7 @@ def _per_step(policy: BatchedPolicy, slots, weights: torch.Tensor, k: int, secon
 
 def _child() -> None:
     """One timing process: a job (JSON line) in, "ready", wait for "go", the seconds per K (JSON) out."""
+    watch_parent(os.getppid())  # a killed run leaves no timing process behind
     job = json.loads(sys.stdin.readline())
     torch.set_num_threads(1)  # as the workers run
     arch, spec = Architecture.from_json(job["arch"]), EnvSpec(**job["env"])

@@ -19,19 +19,17 @@ it dies with the driver whatever signal ends it (`watch_parent`).
 
 from __future__ import annotations
 
-import ctypes
 import multiprocessing as mp
 import os
 import queue
 import signal
-import sys
 import threading
-import time
 import traceback
 
 import numpy as np
 import torch
 
+from deepga_cli.engine.lifetime import watch_parent
 from deepga_cli.engine.strategies import Outcome, Task
 from deepga_cli.engine.wire import decode_wire, encode_items
 from deepga_cli.engine.worker import Episode, EpisodeRunner, play_rows
@@ -40,7 +38,6 @@ from deepga_cli.genome.arch import Architecture
 from deepga_cli.genome.genome import Genome
 from deepga_cli.genome.noise import NoiseIdentity, NoiseTable
 
-PR_SET_PDEATHSIG = 1  # linux/prctl.h: the signal a process gets when its parent dies
 POLL_S = 0.2  # how often a waiting driver looks at its stop flag and its workers
 
 
@@ -147,27 +144,6 @@ class InlineEvaluator(Evaluator):
         if self.runner is not None:
             self.runner.close()
             self.runner = None
-
-
-def watch_parent(ppid: int) -> None:
-    """End this process when its parent `ppid` ends, whatever signal ended it (SIGKILL included).
-
-    Linux: the kernel sends SIGKILL on the parent's death (prctl PR_SET_PDEATHSIG).
-    Elsewhere, and for a parent already gone before that, a thread polls the parent id.
-    """
-    if sys.platform.startswith("linux"):
-        try:
-            libc = ctypes.CDLL(None, use_errno=True)
-            libc.prctl(PR_SET_PDEATHSIG, signal.SIGKILL, 0, 0, 0)
-        except (OSError, AttributeError):
-            pass
-
-    def poll():
-        while os.getppid() == ppid:
-            time.sleep(1.0)
-        os._exit(1)
-
-    threading.Thread(target=poll, daemon=True, name="watch-parent").start()
 
 
 def _worker_main(wid: int, ppid: int, setup: WorkerSetup, ctrl, tasks_q, results_q) -> None:
