@@ -10,8 +10,10 @@ net and Frostbite, with W processes (default: one per core):
 (b) the forward limit: `BatchedPolicy` alone in W processes of one torch
     thread, as many individuals with distinct weights as a deepga worker
     keeps in play (`play_rows`: measured once per machine, see
-    `deepga_cli/engine/calibrate.py`), one observation each (M = 1), as
-    game frames/s (4 frames per forward); and, for information, with 16
+    `deepga_cli/engine/calibrate.py`), one observation each (M = 1), and
+    with 1 (or, where 1 was chosen, 2): b is the faster, as game frames/s
+    (4 frames per forward), since the loop's choice need not be the fastest
+    forward alone and a ceiling must not fall with it; and, for information, with 16
     individuals and with G episodes of each individual sharing its forward
     (G = what `BatchedPolicy.shared_rows` allows here, up to 8: the shape of
     elite re-evaluation and `deepga eval`);
@@ -368,11 +370,12 @@ def main() -> None:
     arch = atari_large(n_outputs=n_outputs)
     spec = resolve_env(args.game)
     rows = play_rows(arch, args.device, SLOTS, spec)
+    other = 1 if rows > 1 else 2  # the forward limit is also taken with this many in play
     with one_torch_thread():  # as the workers decide it
         shared_m = BatchedPolicy(arch, args.device).shared_rows(max(1, args.group))
     print(f"settings chosen on this machine: {_settings(arch, spec, rows, shared_m, args.device)}")
-    runs: dict[str, list[tuple[float, float]]] = {k: [] for k in ("snapshot", "vector", "fwd", "wide", "shared", "naive",
-                                                                   "inter")}
+    runs: dict[str, list[tuple[float, float]]] = {k: [] for k in ("snapshot", "vector", "fwd", "other", "wide", "shared",
+                                                                   "naive", "inter")}
     steal = {}
     for _ in range(args.repeats):  # the limits in turns, so a noisy minute hits one round, not one part
         if "a" not in skip:
@@ -383,6 +386,8 @@ def main() -> None:
         if "b" not in skip:
             t0 = _cpu_times()
             runs["fwd"].append(forward_limit(n_outputs, w, args.seconds, rows, 1, args.device))
+            if args.device == "cpu":  # the ceiling takes the faster forward, whichever K the loop calibration chose
+                runs["other"].append(forward_limit(n_outputs, w, args.seconds, other, 1, args.device))
             if rows != SLOTS:
                 runs["wide"].append(forward_limit(n_outputs, w, args.seconds, SLOTS, 1, args.device))
             if shared_m > 1:
@@ -411,11 +416,15 @@ def main() -> None:
               f" (rounds {each('snapshot')} and {each('vector')}; {', '.join(steal['a'])})")
     if "b" not in skip:
         fwd = best("fwd")
-        b = fwd * FRAMES_PER_STEP
+        b = max(fwd, best("other") if runs["other"] else 0.0) * FRAMES_PER_STEP
         where = f"{w} processes x 1 thread" if args.device == "cpu" else args.device
         line = (f"(b) forward limit, {where}, {rows} individual{'s' if rows > 1 else ''} in play per worker"
-                f" (`play_rows`) x M=1: {fwd:,.0f} forwards/s = {b:,.0f} game frames/s"
+                f" (`play_rows`) x M=1: {fwd:,.0f} forwards/s"
                 f" ({best('fwd', cpu=True):,.0f} per CPU second; rounds {each('fwd')}; {', '.join(steal['b'])})")
+        if runs["other"]:
+            line += (f"; {other} in play {best('other'):,.0f}/s (rounds {each('other')}), {_relative(best('other'), fwd)}"
+                     f" than the chosen {rows}")
+        line += f"; b = the faster x {FRAMES_PER_STEP} frames = {b:,.0f} game frames/s"
         if runs["wide"]:
             wide = best("wide")
             line += (f"; {SLOTS} individuals per worker {wide:,.0f}/s, {_relative(wide, fwd)} than the chosen"
@@ -452,7 +461,7 @@ def main() -> None:
         # The same limits once more, right after (c): the VM's speed drifts over minutes, and the best rounds
         # above were all taken before (c); a ratio against limits measured on both sides of it brackets the drift.
         a2 = max(emulator_limit(args.game, w, args.seconds).values())
-        b2 = forward_limit(n_outputs, w, args.seconds, rows, 1)[0] * FRAMES_PER_STEP
+        b2 = max(forward_limit(n_outputs, w, args.seconds, k, 1)[0] for k in (rows, other)) * FRAMES_PER_STEP
         d2 = naive(args.game, w, args.seconds)[0]
         e2 = interleaved_limit(args.game, w, args.seconds, rows) if e else None
         after = (1 / (1 / a2 + 1 / b2), d2, e2)

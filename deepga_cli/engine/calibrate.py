@@ -237,6 +237,8 @@ def play_loop(policy: BatchedPolicy, slots, weights: torch.Tensor, k: int, secon
     """The bare loop of a worker with K individuals in play: their forward, then their slots' env step, ended
     episodes refilled from `seeds`, for at least `seconds` (and `MIN_STEPS` steps); (steps, game frames, CPU s, wall s).
 
+    Slots ``[0, k)`` play; `slots` must have no other episode in progress (a step emulates every active slot).
+
     Nothing else runs (no decode, queues or bookkeeping): the calibration's measure of K, and
     benchmarks/throughput.py's interleaved limit (e)."""
     live = np.arange(k)
@@ -274,18 +276,20 @@ def _child() -> None:
     arch, spec = Architecture.from_json(job["arch"]), EnvSpec(**job["env"])
     ks = job["candidates"]
     policy = BatchedPolicy(arch)
-    slots = make_slots(spec, max(ks), 10**6)
+    slots = {k: make_slots(spec, k, 10**6) for k in ks}  # K slots for K: every slot a step emulates is one in play
     weights = torch.from_numpy(hugepages.zeros((max(ks), arch.n_params)))  # distinct rows, as a worker's lane keeps them
     weights.normal_(0.0, 0.05, generator=torch.Generator().manual_seed(job["seed"]))
     seeds = iter(range(job["seed"] * 10**6, 2**31))
-    _per_step(policy, slots, weights, 1, 0.0, seeds)  # warm: first-call allocations, the one-individual check
+    for k in ks:  # warm: first-call allocations, the one-individual check
+        _per_step(policy, slots[k], weights, k, 0.0, seeds)
     print("ready", flush=True)
     sys.stdin.readline()
     best = {k: float("inf") for k in ks}
     for _ in range(job["rounds"]):  # candidates in turns, so a busy moment costs one round, not one candidate
         for k in ks:
-            best[k] = min(best[k], _per_step(policy, slots, weights, k, job["seconds"], seeds))
-    slots.close()
+            best[k] = min(best[k], _per_step(policy, slots[k], weights, k, job["seconds"], seeds))
+    for env in slots.values():
+        env.close()
     print(json.dumps({str(k): s for k, s in best.items()}), flush=True)
 
 
