@@ -288,7 +288,7 @@ def _calibrate(run, con, quiet: bool) -> None:
     if calibrate.needed(run.arch, run.env_spec):
         if not quiet:
             con.print(f"measuring how many individuals a worker keeps in play on this machine ({run.arch.name} on"
-                      f" {run.env_spec.name}; once per machine, net and env, ~10 s on 2 cores) ...")
+                      f" {run.env_spec.name}; once per machine, net and env, ~15 s on 2 cores) ...")
         calibrate.entry(run.arch, run.env_spec)
 
 
