@@ -433,17 +433,9 @@ def test_kept_padded_inputs_never_carry_one_forward_into_the_next():
 # --- weight rows in transparent huge pages (where the bytes lie, never a value) ----------------------------------
 
 
-def _thp_mode() -> str | None:
-    try:
-        text = open("/sys/kernel/mm/transparent_hugepage/enabled").read()
-    except OSError:
-        return None
-    return text.split("[", 1)[1].split("]", 1)[0]
-
-
-def test_huge_page_rows_are_zeroed_writable_aligned_and_asked_for():
+def test_huge_page_rows_are_zeroed_writable_aligned_and_asked_for(monkeypatch):
     import mmap
-    import re
+    import types
 
     from deepga_cli.policies import hugepages
 
@@ -457,18 +449,23 @@ def test_huge_page_rows_are_zeroed_writable_aligned_and_asked_for():
     if getattr(mmap, "MADV_HUGEPAGE", None) is None:
         return  # not Linux: np.zeros, nothing was asked
     assert a.ctypes.data % hugepages.HUGE_PAGE == 0
-    if _thp_mode() not in ("madvise", "always"):
-        return  # the kernel gives none: the advice is a no-op
-    start, inside = a.ctypes.data, False
-    for block in open("/proc/self/smaps").read().split("\n"):
-        m = re.match(r"^([0-9a-f]+)-([0-9a-f]+) ", block)
-        if m:
-            inside = int(m[1], 16) <= start < int(m[2], 16)
-        elif inside and block.startswith("THPeligible:"):
-            assert block.split()[1] == "1", block  # the mapping took the advice
-            break
-    else:
-        pytest.fail("the array's mapping was not found in /proc/self/smaps")
+    asked = []
+
+    class Recording(mmap.mmap):  # the real mapping, recording the advice it is given
+        def madvise(self, *args):
+            asked.append((self, args))
+            return super().madvise(*args)
+
+    fake = types.SimpleNamespace(mmap=Recording, MADV_HUGEPAGE=mmap.MADV_HUGEPAGE, MAP_PRIVATE=mmap.MAP_PRIVATE,
+                                 MAP_ANONYMOUS=mmap.MAP_ANONYMOUS)
+    monkeypatch.setattr(hugepages, "mmap", fake)
+    b = hugepages.zeros((3, 1 << 20))
+    assert [args for _, args in asked] == [(mmap.MADV_HUGEPAGE,)]  # the whole mapping, huge pages asked for
+    (region, _), = asked
+    start = np.frombuffer(region, dtype=np.uint8).ctypes.data
+    assert start <= b.ctypes.data and b.ctypes.data + b.nbytes <= start + len(region)  # that mapping backs the array
+    hugepages.zeros((10,))
+    assert len(asked) == 1  # a small array asks for nothing
 
 
 def test_the_forward_gives_the_same_bits_from_huge_page_rows():
