@@ -39,7 +39,8 @@ net and Frostbite, with W processes (default: one per core):
     deepga itself loses: its bookkeeping and its waits at phase ends.
 
 Printed first: the settings chosen on this machine (individuals in play per
-worker and the calibration's CPU time per forward for each candidate,
+worker and the calibration's CPU time per individual step, forward and env
+step, for each candidate,
 episodes per shared forward, the CPU kernels' ISA). Then (c) per core,
 efficiency = (c) / ceiling with ceiling = 1 / (1/a + 1/b), speedup (c) / (d),
 (c) per core against the paper's ~360 game frames/s per core (720 CPUs, 1B

@@ -114,15 +114,19 @@ def _read(cache_dir=None) -> dict:
     return doc["entries"]
 
 
-def _write(key: str, entry: dict, cache_dir=None) -> None:
-    """Add one entry (re-reading the file first: another process may have added its own); best effort."""
-    entries = _read(cache_dir)
-    entries[key] = entry
+def _save(entries: dict, cache_dir=None) -> None:
+    """Replace the file's entries, atomically; best effort (a read-only cache: measured again by the next
+    process, never wrong)."""
     try:
         path(cache_dir).parent.mkdir(parents=True, exist_ok=True)
         write_atomic(path(cache_dir), json.dumps({"version": VERSION, "entries": entries}, indent=1).encode())
     except OSError:
-        pass  # a read-only cache: measured again by the next process, never wrong
+        pass
+
+
+def _write(key: str, entry: dict, cache_dir=None) -> None:
+    """Add one entry (re-reading the file first: another process may have added its own)."""
+    _save({**_read(cache_dir), key: entry}, cache_dir)
 
 
 def forget(cache_dir=None) -> int:
@@ -132,10 +136,7 @@ def forget(cache_dir=None) -> int:
     kept = {k: e for k, e in entries.items() if e.get("machine") != here}
     _MEMO.clear()
     if len(kept) != len(entries):
-        try:
-            write_atomic(path(cache_dir), json.dumps({"version": VERSION, "entries": kept}, indent=1).encode())
-        except OSError:
-            pass
+        _save(kept, cache_dir)
     return len(entries) - len(kept)
 
 
@@ -149,7 +150,7 @@ def entry(arch: Architecture, spec: EnvSpec, cache_dir=None) -> dict | None:
     if arch.n_params * 4 < BIG_NET_BYTES:
         return None
     key = _key(arch, spec)
-    found = _MEMO.get(key) or _read(cache_dir).get(key)
+    found = _known(key, cache_dir)
     if found is None:
         found = measure(arch, spec)
         _write(key, found, cache_dir)
@@ -157,10 +158,14 @@ def entry(arch: Architecture, spec: EnvSpec, cache_dir=None) -> dict | None:
     return found
 
 
+def _known(key: str, cache_dir=None) -> dict | None:
+    """The entry under `key` this process or the file already has, or None."""
+    return _MEMO.get(key) or _read(cache_dir).get(key)
+
+
 def needed(arch: Architecture, spec: EnvSpec, cache_dir=None) -> bool:
     """Whether `entry` would measure now: a big net with no measurement for this machine and `spec` yet."""
-    key = _key(arch, spec)
-    return arch.n_params * 4 >= BIG_NET_BYTES and key not in _MEMO and key not in _read(cache_dir)
+    return arch.n_params * 4 >= BIG_NET_BYTES and _known(_key(arch, spec), cache_dir) is None
 
 
 def individuals_in_play(arch: Architecture, spec: EnvSpec, n_slots: int, cache_dir=None) -> int:
