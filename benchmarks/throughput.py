@@ -93,7 +93,7 @@ import torch  # noqa: E402
 
 from deepga_cli.engine import run as run_mod  # noqa: E402
 from deepga_cli.engine.config import RunOptions, TrainConfig  # noqa: E402
-from deepga_cli.engine.worker import one_torch_thread, play_rows  # noqa: E402
+from deepga_cli.engine.worker import one_torch_thread  # noqa: E402
 from deepga_cli.envs import env_info, make_slots, resolve_env  # noqa: E402
 from deepga_cli.engine import calibrate  # noqa: E402
 from deepga_cli.policies import hugepages  # noqa: E402
@@ -370,11 +370,12 @@ def main() -> None:
     a = b = c = d = None
     arch = atari_large(n_outputs=n_outputs)
     spec = resolve_env(args.game)
-    rows = play_rows(arch, args.device, SLOTS, spec)
+    # as the run's workers decide it: the calibration beside the noise table (in --cache-dir)
+    rows = SLOTS if args.device != "cpu" else calibrate.individuals_in_play(arch, spec, SLOTS, args.cache_dir)
     other = 1 if rows > 1 else 2  # the forward limit is also taken with this many in play
     with one_torch_thread():  # as the workers decide it
         shared_m = BatchedPolicy(arch, args.device).shared_rows(max(1, args.group))
-    print(f"settings chosen on this machine: {_settings(arch, spec, rows, shared_m, args.device)}")
+    print(f"settings chosen on this machine: {_settings(arch, spec, rows, shared_m, args.device, args.cache_dir)}")
     runs: dict[str, list[tuple[float, float]]] = {k: [] for k in ("snapshot", "vector", "fwd", "other", "wide", "shared",
                                                                    "naive", "inter")}
     steal = {}
@@ -420,7 +421,7 @@ def main() -> None:
         b = max(fwd, best("other") if runs["other"] else 0.0) * FRAMES_PER_STEP
         where = f"{w} processes x 1 thread" if args.device == "cpu" else args.device
         line = (f"(b) forward limit, {where}, {rows} individual{'s' if rows > 1 else ''} in play per worker"
-                f" (`play_rows`) x M=1: {fwd:,.0f} forwards/s"
+                f" (calibrated) x M=1: {fwd:,.0f} forwards/s"
                 f" ({best('fwd', cpu=True):,.0f} per CPU second; rounds {each('fwd')}; {', '.join(steal['b'])})")
         if runs["other"]:
             line += (f"; {other} in play {best('other'):,.0f}/s (rounds {each('other')}), {_relative(best('other'), fwd)}"
@@ -482,6 +483,11 @@ def main() -> None:
             print(f"  (c) / (e), against the bare interleaved loop: {c / e:.2f} (deepga's own cost: bookkeeping,"
                   f" decode, queues, and the workers' waits at phase ends)"
                   + (f"; against (e) right after (c): {c / after[2]:.2f}" if after and after[2] else ""))
+    if e and d:  # deepga's loop with nothing around it, against the naive loop: what (c) / (d) can reach here
+        print(f"  (e) / (d), the bare interleaved loop over the naive baseline: {e / d:.2f}x (the most (c) / (d) reaches"
+              f" without a faster loop: no bookkeeping, no waits)"
+              + (f"; right after (c): {after[2] / after[1]:.2f}x" if after and after[2] else ""))
+    if c:
         print(f"  end to end per core: {c / w:,.0f} game frames/s = {c / w / PAPER_PER_CORE:.2f}x the paper's ~360 [>= 4x]")
         print(f"  memory per worker beyond the shared noise table: {r['worker_mb'] / 1024:.2f} GB [<= 1.5 GB]")
         if a and args.device != "cpu":
@@ -497,11 +503,11 @@ def _relative(rate: float, base: float) -> str:
     return f"{rate / base:.2f}x faster" if rate >= base else f"{base / rate:.2f}x slower"
 
 
-def _settings(arch, spec, rows: int, shared_m: int, device: str) -> str:
+def _settings(arch, spec, rows: int, shared_m: int, device: str, cache_dir) -> str:
     """The speed settings deepga picked here, and what the calibration measured."""
     if device != "cpu":
         return f"{device}: every slot in play; up to {shared_m} episodes per shared forward"
-    found = calibrate.entry(arch, spec)
+    found = calibrate.entry(arch, spec, cache_dir)
     measured = ""
     if found is not None:
         per = ", ".join(f"K={k} {1e3 * s:.2f}" for k, s in sorted(found["seconds"].items(), key=lambda kv: int(kv[0])))

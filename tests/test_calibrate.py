@@ -69,40 +69,71 @@ def test_a_hung_timing_process_is_killed_and_one_clear_error(monkeypatch):
                           workers=1, seconds=0.01, rounds=1)
 
 
-def test_train_recalibrate_flag_forgets_this_machines_calibration(tmp_path, monkeypatch):
-    from click.testing import CliRunner
-
-    from deepga_cli.cli.main import cli
-
-    monkeypatch.setenv("DEEPGA_CACHE_DIR", str(tmp_path))
-    calibrate._write("k", {"machine": calibrate.machine(), "seconds": {"2": 1.0}})
-    calibrate._write("other", {"machine": {"cpu": "elsewhere"}, "seconds": {"2": 1.0}})
-    CliRunner().invoke(cli, ["train", "--recalibrate", "--env", "NoSuchEnv", "--out", str(tmp_path / "run")])
-    assert sorted(calibrate._read()) == ["other"]  # this machine's entries gone, another machine's kept
+@pytest.fixture
+def run_cache(tmp_path, noise_cache):
+    """A cache folder of its own, with no calibration, whose noise/ is the session's tables."""
+    folder = tmp_path / "cache"
+    folder.mkdir()
+    (folder / "noise").symlink_to(noise_cache / "noise", target_is_directory=True)
+    return folder
 
 
-def test_train_says_when_it_calibrates_and_calibrates_once(tmp_path, monkeypatch, noise_cache):
-    from click.testing import CliRunner
-
-    from deepga_cli.cli.main import cli
-
-    calls = []
-
+def _fake_measure(monkeypatch, calls: list):
     def fake(a, spec):
         calls.append(a.name)
         return {"machine": calibrate.machine(), "workers": 2, "seconds": {"1": 1.0, "2": 0.9}, "rows": 2,
                 "measured": "now"}
 
-    monkeypatch.setenv("DEEPGA_CACHE_DIR", str(tmp_path))  # a machine never calibrated
     monkeypatch.setattr(calibrate, "measure", fake)
     monkeypatch.setattr(calibrate, "_MEMO", {})
-    args = ["train", "--env", "Frostbite", "--arch", "nature-dqn", "--population", "2", "--truncation", "1",
+
+
+TINY_RUN = ["train", "--env", "Frostbite", "--arch", "nature-dqn", "--population", "2", "--truncation", "1",
             "--elite-candidates", "1", "--elite-episodes", "1", "--generations", "1", "--max-episode-frames", "60",
-            "--noise-length", str(1 << 22), "--cache-dir", str(noise_cache), "--workers", "1", "--slots", "2",
-            "--test-episodes", "0"]
+            "--noise-length", str(1 << 22), "--workers", "1", "--slots", "2", "--test-episodes", "0"]
+
+
+def test_the_calibration_lies_beside_the_noise_table():
+    assert calibrate.cache_dir_of("/data/deepga/noise/paper-1g.bin").as_posix() == "/data/deepga"
+    assert calibrate.cache_dir_of("/tables/mine.bin") is None  # a --noise-file elsewhere: the default cache folder
+    assert calibrate.cache_dir_of(None) is None
+
+
+def test_train_recalibrate_flag_forgets_this_machines_calibration(tmp_path, monkeypatch, run_cache):
+    from click.testing import CliRunner
+
+    from deepga_cli.cli.main import cli
+
+    monkeypatch.setenv("DEEPGA_CACHE_DIR", str(tmp_path / "default"))  # not the run's: never written
+    calibrate._write("k", {"machine": calibrate.machine(), "seconds": {"2": 1.0}}, run_cache)
+    calibrate._write("other", {"machine": {"cpu": "elsewhere"}, "seconds": {"2": 1.0}}, run_cache)
+    calls = []
+    _fake_measure(monkeypatch, calls)
+    failed = CliRunner().invoke(cli, ["train", "--recalibrate", "--env", "NoSuchEnv", "--cache-dir", str(run_cache),
+                                      "--out", str(tmp_path / "bad")])
+    assert failed.exit_code != 0 and sorted(calibrate._read(run_cache)) == ["k", "other"]  # a failed start forgets nothing
+    done = CliRunner().invoke(cli, TINY_RUN + ["--recalibrate", "--cache-dir", str(run_cache), "--out", str(tmp_path / "run")])
+    assert done.exit_code == 0, done.output
+    entries = calibrate._read(run_cache)
+    assert "k" not in entries and "other" in entries  # this machine's entries gone, another machine's kept
+    assert calls == ["nature-dqn"] and len(entries) == 2  # and this run's net measured again, in the same file
+    assert not (tmp_path / "default" / calibrate.FILENAME).exists()
+
+
+def test_train_says_when_it_calibrates_and_calibrates_once(tmp_path, monkeypatch, run_cache):
+    from click.testing import CliRunner
+
+    from deepga_cli.cli.main import cli
+
+    calls = []
+    _fake_measure(monkeypatch, calls)
+    monkeypatch.setenv("DEEPGA_CACHE_DIR", str(tmp_path / "default"))
+    args = TINY_RUN + ["--cache-dir", str(run_cache)]
     first = CliRunner().invoke(cli, args + ["--out", str(tmp_path / "a")])
     assert first.exit_code == 0, first.output
     assert "measuring how many individuals a worker keeps in play" in first.output and calls == ["nature-dqn"]
+    assert calibrate.path(run_cache).exists() and not (tmp_path / "default" / calibrate.FILENAME).exists()
+    calibrate._MEMO.clear()  # as a new process: the workers and the next run read the file beside the table
     second = CliRunner().invoke(cli, args + ["--out", str(tmp_path / "b")])
     assert second.exit_code == 0, second.output
     assert "measuring" not in second.output and calls == ["nature-dqn"]  # cached: measured once, said once

@@ -12,7 +12,7 @@ from deepga_cli.engine.worker import Episode, EpisodeRunner, one_torch_thread
 from deepga_cli.envs import env_info, resolve_env
 from deepga_cli.genome.genome import Genome
 from deepga_cli.genome.noise import NoiseSpec, NoiseTable
-from deepga_cli.policies.registry import build_architecture, mlp_small, nature_dqn
+from deepga_cli.policies.registry import build_architecture, conv_tiny, mlp_small, nature_dqn
 from deepga_cli.policies.sparse import BackgroundPolicy
 from deepga_cli.policies.torch_net import BatchedPolicy
 
@@ -79,12 +79,13 @@ def test_individuals_in_play_never_change_outcomes(table, monkeypatch, tmp_path)
     eps = episodes(work)
     alone, _ = play(spec, arch, table, eps, n_slots=1, parents=[parent])
     for k in (1, 2, 8):
-        monkeypatch.setattr(worker, "play_rows", lambda arch, device, n_slots, env_spec, k=k: min(k, n_slots))
+        monkeypatch.setattr(worker, "play_rows", lambda arch, device, n_slots, env_spec, noise_path=None, k=k: min(k, n_slots))
         got, counts = play(spec, arch, table, eps, n_slots=8, group=4, parents=[parent])
         assert got == alone, k
         assert counts["rows"] <= k * counts["forwards"], (k, counts)  # never more individuals in one forward
         if k == 8:
-            assert counts["rows"] > 2 * counts["forwards"]  # several individuals did share forwards
+            # several individuals did share forwards (a call is of one kernel: the genome of 4 episodes takes its own)
+            assert counts["rows"] > 1.2 * counts["forwards"], counts
 
 
 def test_grouped_maze_episodes_equal_one_at_a_time_with_behaviours(table):
@@ -207,3 +208,24 @@ def test_several_episodes_take_the_vector_kernel_where_rows_cannot_share(table, 
     monkeypatch.setattr(BatchedPolicy, "shared_rows", lambda self, limit: 1)
     unshared, counts = play(spec, arch, table, several, n_slots=4)
     assert unshared == alone and counts["rows"] == counts["observations"]
+
+
+def test_a_forward_of_both_kernels_counts_two_calls(table):
+    """`counts["forwards"]` counts policy calls: a lane whose rows mix a genome's only episode (the vector kernel)
+    and several episodes of another (the matrix kernel, where rows may share) forwards them in two calls."""
+    from collections import deque
+
+    spec = resolve_env("Frostbite")
+    arch = conv_tiny(n_outputs=env_info(spec).n_outputs, output="argmax")  # a small net: every slot in play
+    parent = Genome(7, (11,), (0.05,))
+    eps = episodes([(parent.child(1, 0.05), 2), (parent.child(2, 0.05), 1)])
+    with one_torch_thread():
+        runner = EpisodeRunner(spec, arch, table, 4, max_frames=600)
+        try:
+            lane = runner.lanes[0]
+            lane.fill(deque(eps), runner.policy.shared_rows(2))
+            lane.launch()
+            kernels = 2 if runner.matrix else 1  # where GEMM rows cannot share, several episodes take the vector kernel
+            assert runner.counts == {"forwards": kernels, "rows": 2, "observations": 3}
+        finally:
+            runner.close()

@@ -135,17 +135,10 @@ def _speed_options(f):
     f = click.option("--checkpoint-every", type=click.FloatRange(min=0, min_open=True), default=60.0,
                      show_default=True, metavar="SECONDS",
                      help="Also checkpoint the episodes finished so far this often inside a generation.")(f)
-    f = click.option("--recalibrate", is_flag=True, expose_value=False, callback=_recalibrate,
+    f = click.option("--recalibrate", is_flag=True,
                      help="Measure again how many individuals a CPU worker keeps in play on this machine"
-                          " (calibration.json in $DEEPGA_CACHE_DIR or ~/.cache/deepga; speed only, never results).")(f)
+                          " (calibration.json in the cache folder, beside noise/; speed only, never results).")(f)
     return f
-
-
-def _recalibrate(ctx, param, value) -> None:
-    if value:
-        from deepga_cli.engine import calibrate  # here: it loads torch
-
-        calibrate.forget()
 
 
 def _log_option(f):
@@ -166,9 +159,8 @@ def _log_option(f):
 @click.option("--force", is_flag=True, help="Overwrite an existing run in --out.")
 @click.option("--test-episodes", type=click.IntRange(0), default=None,
               help="Test episodes to score best.dga with at the end [default: from the preset; quickstart 8].")
-def train_cmd(preset, workers, slots, device, ray_address, quiet, cache_dir, checkpoint_every, log_kinds, out,
-              config_file, dry_run, force,
-              test_episodes, **values):
+def train_cmd(preset, workers, slots, device, ray_address, quiet, cache_dir, checkpoint_every, recalibrate, log_kinds,
+              out, config_file, dry_run, force, test_episodes, **values):
     """Train with the GA, GA-NS or random search until the frame or generation budget is spent.
 
     Writes a run folder: config.json, log.jsonl, elite.dga, best.dga and
@@ -199,7 +191,7 @@ def train_cmd(preset, workers, slots, device, ray_address, quiet, cache_dir, che
     with run_mod.undo_failed_start(out, force):  # nothing to resume before the first checkpoint: a retry needs no --force
         run = run_mod.start(out, config, options, force=force, cache_dir=cache_dir, progress=build_progress(con),
                             test_episodes=n)
-        _drive(run, con, quiet, checkpoint_every, log_kinds)
+        _drive(run, con, quiet, checkpoint_every, log_kinds, recalibrate)
     if n and run.strategy.best is not None:
         _test(run, n, console())
 
@@ -214,7 +206,7 @@ def train_cmd(preset, workers, slots, device, ray_address, quiet, cache_dir, che
               help="Test episodes to score best.dga with at the end [default: as the run was started].")
 @max_table_option("the run folder")
 def resume_cmd(run_folder, frames, generations, workers, slots, device, ray_address, quiet, cache_dir,
-               checkpoint_every, log_kinds, test_episodes):
+               checkpoint_every, recalibrate, log_kinds, test_episodes):
     """Continue RUN_FOLDER from its last checkpoint, episode by episode (optionally with a new budget)."""
     from deepga_cli.engine import run as run_mod
 
@@ -234,7 +226,7 @@ def resume_cmd(run_folder, frames, generations, workers, slots, device, ray_addr
     done = len(run.partial.results) if run.partial is not None else 0
     con.print(f"resuming generation {run.strategy.generation + 1:,}: {done:,} of"
               f" {run.strategy.episodes_in_generation():,} episodes done")
-    _drive(run, con, quiet, checkpoint_every, log_kinds)
+    _drive(run, con, quiet, checkpoint_every, log_kinds, recalibrate)
     if n and run.strategy.best is not None:
         _test(run, n, console())
 
@@ -259,12 +251,12 @@ def _test(run, episodes: int, con) -> None:
               f" (full protocol: deepga eval {run.folder / 'best.dga'} --episodes 200)")
 
 
-def _drive(run, con, quiet: bool, checkpoint_every: float = 60.0, log_kinds=()) -> None:
+def _drive(run, con, quiet: bool, checkpoint_every: float = 60.0, log_kinds=(), recalibrate: bool = False) -> None:
     """Train with progress until the budget is spent or a signal stops the run (then exit 130 / 143)."""
     from deepga_cli.engine import run as run_mod
     from deepga_cli.engine.loggers import for_run
 
-    _calibrate(run, con, quiet)
+    _calibrate(run, con, quiet, recalibrate)
     display = TrainDisplay(con, run, quiet)
     with StopOnSignal() as stop, for_run(log_kinds, run) as loggers, display:
         for record in run_mod.train(run, progress=display.episode, stop=stop.event, checkpoint_every=checkpoint_every):
@@ -278,18 +270,22 @@ def _drive(run, con, quiet: bool, checkpoint_every: float = 60.0, log_kinds=()) 
     display.summary()
 
 
-def _calibrate(run, con, quiet: bool) -> None:
+def _calibrate(run, con, quiet: bool, recalibrate: bool = False) -> None:
     """Measure how many individuals a CPU worker keeps in play before the progress starts, saying so: the first
-    run of a big net on a machine (speed only; `--recalibrate` measures again)."""
-    if run.options.device != "cpu" or run.options.ray:
-        return
+    run of a big net on a machine (speed only; `--recalibrate` forgets this machine's measurements first). The
+    file is the one the workers read: in the cache folder of the run's noise table."""
     from deepga_cli.engine import calibrate
 
-    if calibrate.needed(run.arch, run.env_spec):
+    folder = calibrate.cache_dir_of(run.table.path)
+    if recalibrate:
+        calibrate.forget(folder)
+    if run.options.device != "cpu" or run.options.ray:
+        return
+    if calibrate.needed(run.arch, run.env_spec, folder):
         if not quiet:
             con.print(f"measuring how many individuals a worker keeps in play on this machine ({run.arch.name} on"
                       f" {run.env_spec.name}; once per machine, net and env, ~15 s on 2 cores) ...")
-        calibrate.entry(run.arch, run.env_spec)
+        calibrate.entry(run.arch, run.env_spec, folder)
 
 
 @click.command("envs")

@@ -104,6 +104,16 @@ def path(cache_dir=None) -> Path:
     return Path(cache_dir or default_cache_dir()) / FILENAME
 
 
+def cache_dir_of(noise_path) -> Path | None:
+    """The cache folder a noise table lies in (``<folder>/noise/<table>``: `<folder>`), so the calibration is kept
+    beside the table a run plays with (``--cache-dir``); None (the default cache folder) for a table elsewhere
+    (``--noise-file``) or none."""
+    if noise_path is None:
+        return None
+    parent = Path(noise_path).parent
+    return parent.parent if parent.name == "noise" else None
+
+
 def _read(cache_dir=None) -> dict:
     try:
         doc = json.loads(path(cache_dir).read_text())

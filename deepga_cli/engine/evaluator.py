@@ -187,7 +187,8 @@ class ProcessEvaluator(Evaluator):
     def __init__(self, setup: WorkerSetup, n_workers: int, stop: threading.Event | None = None):
         ctx = mp.get_context("spawn")
         self.n, self.group = n_workers, setup.group
-        self.rows = play_rows(Architecture.from_json(setup.arch_json), setup.device, setup.n_slots, setup.env_spec)
+        self.rows = play_rows(Architecture.from_json(setup.arch_json), setup.device, setup.n_slots, setup.env_spec,
+                              setup.noise_path)
         self.played = [0] * n_workers  # episodes each worker has played (load balance)
         self.broken = False  # an abandoned play left work queued: no further play
         self.tasks_q = ctx.Queue()

@@ -51,7 +51,7 @@ def check_device(device: str) -> None:
                           f"{torch.__version__} sees none; use --device cpu")
 
 
-def play_rows(arch: Architecture, device: str, n_slots: int, env_spec) -> int:
+def play_rows(arch: Architecture, device: str, n_slots: int, env_spec, noise_path=None) -> int:
     """How many individuals a worker playing `env_spec` plays at once (each may play several episodes in its row).
 
     Each step reads the weights of every individual in play, then steps
@@ -60,12 +60,13 @@ def play_rows(arch: Architecture, device: str, n_slots: int, env_spec) -> int:
     the machine, so it is measured once per machine, net and env
     (`deepga_cli.engine.calibrate`; `deepga train --recalibrate` measures
     again); small nets and a GPU fill every slot. Outcomes never depend on it.
+    The measurement is kept in the cache folder of the noise table at `noise_path` (`cache_dir_of`).
     """
-    from deepga_cli.engine.calibrate import individuals_in_play
+    from deepga_cli.engine.calibrate import cache_dir_of, individuals_in_play
 
     if device != "cpu":
         return n_slots
-    return individuals_in_play(arch, env_spec, n_slots)
+    return individuals_in_play(arch, env_spec, n_slots, cache_dir_of(noise_path))
 
 
 NORM_CLIP = 5.0  # normalised inputs are clipped to [-5, 5], as the paper's code did
@@ -221,7 +222,7 @@ class _Lane:
                 self.ready = torch.cuda.Event()
                 self.ready.record()
         counts = runner.counts
-        counts["forwards"] += 1
+        counts["forwards"] += len(outs)  # one per kernel: a lane with both kinds of rows makes two calls
         counts["rows"] += k
         counts["observations"] += sum(len(r) for r in self.row_slots)
 
@@ -299,7 +300,8 @@ class EpisodeRunner:
         lanes = max(1, min(lanes, n_slots))
         sizes = [n_slots // lanes + (i < n_slots % lanes) for i in range(lanes)]
         self.max_group = max(1, min(group, min(sizes)))  # episodes of one genome per weight row, at most
-        self.max_rows = play_rows(arch, device, min(sizes), env_spec)  # individuals in play per lane, at most
+        self.max_rows = play_rows(arch, device, min(sizes), env_spec,  # individuals in play per lane, at most
+                                  None if table is None else table.path)
         self.cache = None if table is None else ParentCache(arch, table, capacity=64, threads=1)  # None: weights only
         self.counts = {"forwards": 0, "rows": 0, "observations": 0}  # forward calls, weight rows read, slots played
         self.lanes = [_Lane(self, env_spec, size, max_frames) for size in sizes]
