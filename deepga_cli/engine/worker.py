@@ -302,6 +302,9 @@ class EpisodeRunner:
         self.max_group = max(1, min(group, min(sizes)))  # episodes of one genome per weight row, at most
         self.max_rows = play_rows(arch, device, min(sizes), env_spec,  # individuals in play per lane, at most
                                   None if table is None else table.path)
+        # A lane never has more episodes in play than its rows times their episodes: it builds no slot it could not
+        # fill (with 1 individual in play, 8 of 16: half the emulators, and a step copies half the frame stacks).
+        sizes = [min(size, self.max_rows * self.max_group) for size in sizes]
         self.cache = None if table is None else ParentCache(arch, table, capacity=64, threads=1)  # None: weights only
         self.counts = {"forwards": 0, "rows": 0, "observations": 0}  # forward calls, weight rows read, slots played
         self.lanes = [_Lane(self, env_spec, size, max_frames) for size in sizes]
