@@ -105,6 +105,20 @@ def _same(a, b):
         assert x[1:] == y[1:]
 
 
+def test_frame_stacks_pushed_by_bytes_equal_the_word_shift():
+    """A pixel's 4 frames are one little-endian word, pushed by a shift (`SnapshotSlots._push`); the byte-wise
+    push (any other stack or byte order) gives the same observations, and a step hands them over C-contiguous."""
+    spec = resolve_env("Breakout")
+    with SnapshotSlots(spec, 1, max_frames=2000) as words, SnapshotSlots(spec, 1, max_frames=2000) as by_bytes:
+        assert words._words is not None  # this machine is little-endian
+        by_bytes._words = None
+        a, b = _play(words, 0, 99, 300, rng_seed=3), _play(by_bytes, 0, 99, 300, rng_seed=3)
+        _same(a, b)
+        assert len(a) > 50 and len({x[0].tobytes() for x in a[1:]}) > 10  # frames that change, not a still screen
+        obs, *_ = words.step(np.zeros(1, np.int64))
+        assert obs.flags.c_contiguous and obs.shape == (1, 84, 84, 4)
+
+
 def test_episode_is_independent_of_slot_history_and_neighbours():
     spec, seed = resolve_env("Asterix"), 4242
     with SnapshotSlots(spec, 1, max_frames=20_000) as alone:

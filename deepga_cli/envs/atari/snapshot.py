@@ -36,6 +36,7 @@ ignored by the contract in both classes.
 
 from __future__ import annotations
 
+import sys
 from functools import cache
 
 import numpy as np
@@ -175,7 +176,12 @@ class SnapshotSlots(ProfileSlots):
         self._actions = list(legal)
         self.n_actions = len(self._actions)
         self._raw = np.zeros((self.n_slots, 2) + RAW_SHAPE, dtype=np.uint8)  # C++ raw_frames_[0], [1]
-        self._stack = np.zeros((self.n_slots, p.stack_frames, p.obs_size, p.obs_size), dtype=np.uint8)
+        # The frame stacks as the net takes them, (H, W, frames): a step hands them over with no transposing copy
+        # (the C++ env keeps (frames, H, W); the values are the same). With 4 frames a pixel's stack is one
+        # little-endian uint32 word, oldest frame in its low byte: pushing a frame is a shift and an or.
+        self._stack = np.zeros((self.n_slots, p.obs_size, p.obs_size, p.stack_frames), dtype=np.uint8)
+        self._words = self._stack.view(np.uint32)[..., 0] if p.stack_frames == 4 and sys.byteorder == "little" else None
+        self._newest = np.zeros((p.obs_size, p.obs_size), dtype=np.uint32)  # the pushed frame, in the high byte
         self._elapsed = np.zeros(self.n_slots, dtype=np.int64)  # frames since the reset (the cap's count)
         self._pending = np.zeros(self.n_slots, dtype=np.int64)  # no-op frames not yet reported
         self._active = np.zeros(self.n_slots, dtype=bool)  # slot has an episode in progress
@@ -186,9 +192,16 @@ class SnapshotSlots(ProfileSlots):
         raw = self._raw[slot]
         np.maximum(raw[0], raw[1], out=raw[0])
         size = self.profile.obs_size
-        stack = self._stack[slot]
-        stack[:-1] = stack[1:]
-        stack[-1] = self._cv2.resize(raw[0], (size, size), interpolation=self._cv2.INTER_AREA)
+        frame = self._cv2.resize(raw[0], (size, size), interpolation=self._cv2.INTER_AREA)
+        if self._words is not None:  # every pixel's 4 frames move down one byte, the new one goes on top
+            words = self._words[slot]
+            np.right_shift(words, 8, out=words)
+            np.left_shift(frame, 24, out=self._newest, dtype=np.uint32)
+            np.bitwise_or(words, self._newest, out=words)
+        else:
+            stack = self._stack[slot]
+            stack[..., :-1] = stack[..., 1:].copy()
+            stack[..., -1] = frame
 
     def reset_slots(self, slots, seeds) -> np.ndarray:
         """Start a new episode in each of `slots` with the matching seed; other slots are untouched.
@@ -217,7 +230,7 @@ class SnapshotSlots(ProfileSlots):
             self._pending[slot] = noops
             self.noop_frames[slot] = noops
             self._active[slot] = True
-        return self._stack[slots].transpose(0, 2, 3, 1)
+        return self._stack[slots]
 
     def step(self, actions) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """One agent step in every active slot (idle slots' actions are ignored).
@@ -227,7 +240,7 @@ class SnapshotSlots(ProfileSlots):
 
         Returns:
             ``(obs, rewards, done, frames)`` exactly as `AtariSlots.step`: obs
-            uint8 (n_slots, 84, 84, 4), a transposed view of a fresh array;
+            uint8 (n_slots, 84, 84, 4), a fresh C-contiguous array;
             rewards float64, unclipped; done bool, True on the step that ends
             a slot's episode (game over or cap); frames int64, game frames
             since the previous report, the first step including the reset
@@ -260,7 +273,7 @@ class SnapshotSlots(ProfileSlots):
             rewards[slot] = min(max(reward, -1), 1) if clip else reward
             done[slot] = over or elapsed >= cap
         self._active &= ~done
-        return self._stack.copy().transpose(0, 2, 3, 1), rewards, done, frames
+        return self._stack.copy(), rewards, done, frames
 
     renders = True
 
