@@ -43,7 +43,7 @@ from deepga_cli.engine.strategies import STRATEGIES, Strategy
 from deepga_cli.engine.worker import check_device
 from deepga_cli.envs import env_info, resolve_env
 from deepga_cli.errors import CheckpointWriteError, ConfigError, RunFolderError
-from deepga_cli.genome import dga
+from deepga_cli.genome import dga, runlog
 from deepga_cli.genome.atomic import fsync_dir, write_atomic
 from deepga_cli.genome.noise import (
     DEFAULT_MAX_TABLE_GB,
@@ -288,19 +288,14 @@ def resume(folder, frames: int | None = None, generations: int | None = None, op
 def _mend_log(folder: Path, generation: int, last_record: dict | None) -> None:
     """Keep the log's complete records up to `generation`; re-add the checkpoint's last one if missing."""
     path = folder / "log.jsonl"
-    kept = []
-    if path.exists():
-        for line in path.read_text().splitlines():
-            try:
-                rec = json.loads(line)
-            except ValueError:
-                break  # a line cut short by a kill: it and what follows are dropped
-            if rec.get("generation", 0) > generation:
-                break
-            kept.append(line)
-    if generation and (not kept or json.loads(kept[-1])["generation"] < generation) and last_record:
-        kept.append(json.dumps(last_record, sort_keys=True))
-    write_atomic(path, "".join(line + "\n" for line in kept).encode())
+    kept = []  # a line cut short by a kill, or any line that is not a record: it and what follows are dropped
+    for line, rec in runlog.read(path, strict=False):
+        if rec["generation"] > generation:
+            break
+        kept.append((line, rec))
+    if generation and (not kept or kept[-1][1]["generation"] < generation) and last_record:
+        kept.append((json.dumps(last_record, sort_keys=True), last_record))
+    write_atomic(path, "".join(line + "\n" for line, _ in kept).encode())
 
 
 def _io_message(where, e: OSError) -> str:

@@ -13,6 +13,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from deepga_cli.errors import ConfigError
+from deepga_cli.genome import runlog
 
 SKIP_DIRS = ("behaviors", "tensorboard", "wandb")  # what a run folder holds besides its files
 
@@ -46,19 +47,6 @@ class RunStatus:
         return min(1.0, max(shares)) if shares else None
 
 
-def _last_record(log: Path) -> dict | None:
-    last = None
-    if log.is_file():
-        for line in log.read_text().splitlines():
-            try:
-                rec = json.loads(line)
-            except ValueError:
-                break  # a line cut short: what follows is not trusted
-            if isinstance(rec, dict) and "generation" in rec:
-                last = rec
-    return last
-
-
 def run_status(folder) -> RunStatus | None:
     """The folder's state, or None when it holds no run config.json."""
     folder = Path(folder)
@@ -68,7 +56,8 @@ def run_status(folder) -> RunStatus | None:
         env = str(doc.get("env", {}).get("id") or config["env"])
     except (OSError, ValueError, KeyError, TypeError, AttributeError):
         return None
-    last = _last_record(folder / "log.jsonl")
+    records = runlog.read(folder / "log.jsonl", strict=False)  # a damaged log shows what it holds before the damage
+    last = records[-1][1] if records else None
     generation = int(last["generation"]) if last else 0
     frames = int(last.get("frames", 0)) if last else 0
     budget, limit = config.get("frames"), config.get("generations")

@@ -20,6 +20,7 @@ from pathlib import Path
 import numpy as np
 
 from deepga_cli.errors import ConfigError, RunFolderError
+from deepga_cli.genome import runlog
 
 # Display names in the paper's words; unknown algorithms show upper-cased.
 ALGO_LABELS = {"ga": "GA", "rs": "RS", "ns": "GA-NS"}
@@ -81,27 +82,6 @@ def _read_json(path: Path, what: str) -> dict:
     return doc
 
 
-def _read_log(path: Path) -> list[dict]:
-    """The log's records; a last line cut short (a run killed or still writing) is left out."""
-    lines = path.read_text().splitlines()
-    records = []
-    for i, line in enumerate(lines):
-        if not line.strip():
-            continue
-        try:
-            rec = json.loads(line)
-        except ValueError:
-            if any(rest.strip() for rest in lines[i + 1:]):
-                raise RunFolderError(f"{path} line {i + 1} is not JSON and complete records follow it;"
-                                     " the log is damaged: `deepga resume` rewrites it from the checkpoint") from None
-            break  # the line being written when the run stopped
-        if not isinstance(rec, dict) or "generation" not in rec or "frames" not in rec:
-            raise RunFolderError(f"{path} line {i + 1} is not a generation record (no 'generation'/'frames');"
-                                 " was this log written by deepga train?")
-        records.append(rec)
-    return records
-
-
 def load_run(folder) -> RunData:
     """Read a run folder's config and log.
 
@@ -124,7 +104,7 @@ def load_run(folder) -> RunData:
     except (KeyError, TypeError, ValueError, AttributeError) as e:
         raise RunFolderError(f"{folder}/config.json lacks {e} (expected config.algo, config.seed, env.id);"
                              " it was not written by deepga train") from None
-    log = _read_log(folder / "log.jsonl")
+    log = [rec for _, rec in runlog.read(folder / "log.jsonl")]
     if not log:
         raise RunFolderError(f"{folder}/log.jsonl has no generation yet; wait for the run's first generation"
                              f" or continue it with `deepga resume {folder}`")
