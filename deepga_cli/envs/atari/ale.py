@@ -80,13 +80,30 @@ def rom_path(game: str, env_id: str) -> str:
     return str(path)
 
 
-@cache
-def action_names(game: str, full_action_space: bool) -> tuple[str, ...]:
-    """Names of the game's action set (loads the ROM once, ~0.2 s)."""
+def new_interface(rom: str, **settings):
+    """An `ale_py.ALEInterface` with `settings` applied, then the ROM at `rom` loaded (ALE reads its settings
+    when it loads a ROM), its log quiet but for errors: the one set-up every Atari family builds on.
+
+    `settings`: ALE setting -> value, set by type (a bool by setBool, an int by setInt, a float by setFloat),
+    e.g. ``repeat_action_probability=0.0, random_seed=0``."""
     ale_py = load_ale()
     ale_py.ALEInterface.setLoggerMode(ale_py.LoggerMode.Error)
     ale = ale_py.ALEInterface()
-    ale.loadROM(rom_path(game, game))
+    for name, value in settings.items():
+        if isinstance(value, bool):
+            ale.setBool(name, value)
+        elif isinstance(value, int):
+            ale.setInt(name, value)
+        else:
+            ale.setFloat(name, float(value))
+    ale.loadROM(rom)
+    return ale
+
+
+@cache
+def action_names(game: str, full_action_space: bool) -> tuple[str, ...]:
+    """Names of the game's action set (loads the ROM once, ~0.2 s)."""
+    ale = new_interface(rom_path(game, game))
     actions = ale.getLegalActionSet() if full_action_space else ale.getMinimalActionSet()
     return tuple(a.name for a in actions)
 

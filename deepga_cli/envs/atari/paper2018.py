@@ -42,7 +42,7 @@ from functools import cache
 
 import numpy as np
 
-from deepga_cli.envs.atari.ale import load_ale, rom_path
+from deepga_cli.envs.atari.ale import new_interface, rom_path
 from deepga_cli.envs.atari.vector import DEFAULT_MAX_FRAMES
 from deepga_cli.envs.base import EnvInfo, EnvSpec, Slots, check_actions, check_int, check_reset_args
 from deepga_cli.errors import EnvError
@@ -66,14 +66,8 @@ class ResetRecord:
 
 def new_ale(game: str, env_id: str | None = None):
     """An ALEInterface set up as the paper's code did: no sticky actions, seed 0, ROM loaded."""
-    ale_py = load_ale()
-    ale_py.ALEInterface.setLoggerMode(ale_py.LoggerMode.Error)
-    ale = ale_py.ALEInterface()
-    ale.setFloat("repeat_action_probability", 0.0)
-    ale.setInt("random_seed", 0)
-    ale.setInt("frame_skip", 1)  # we repeat actions ourselves, frame by frame
-    ale.loadROM(rom_path(game, env_id or game))
-    return ale
+    # frame_skip 1: we repeat actions ourselves, frame by frame
+    return new_interface(rom_path(game, env_id or game), repeat_action_probability=0.0, random_seed=0, frame_skip=1)
 
 
 @cache

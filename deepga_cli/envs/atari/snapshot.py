@@ -41,7 +41,7 @@ from functools import cache
 
 import numpy as np
 
-from deepga_cli.envs.atari.ale import ALE_SEED_MODULUS, ProfileSlots, load_ale, profile_of, rom_path
+from deepga_cli.envs.atari.ale import ALE_SEED_MODULUS, ProfileSlots, load_ale, new_interface, profile_of, rom_path
 from deepga_cli.envs.atari.vector import DEFAULT_MAX_FRAMES
 from deepga_cli.envs.base import EnvSpec, check_actions, check_int, check_reset_args
 from deepga_cli.errors import DependencyMissingError, EnvError
@@ -115,7 +115,7 @@ def _noop_count_slow(seed: int, n: int, threshold: int) -> int:
 def _snapshots(game: str, env_id: str, noop_max: int):
     """Per k in 0..noop_max-1: (state, grey screen, ALE episode frame number) after loadROM + reset + k NOOPs."""
     ale_py = load_ale()
-    ale = _new_interface(ale_py, rom_path(game, env_id))
+    ale = _new_interface(rom_path(game, env_id))
     ale.reset_game()
     out = []
     for _ in range(max(noop_max, 1)):
@@ -126,13 +126,9 @@ def _snapshots(game: str, env_id: str, noop_max: int):
     return tuple(out)
 
 
-def _new_interface(ale_py, rom: str):
+def _new_interface(rom: str):
     """An ALEInterface set up as ale-py's vector env sets up each of its envs (no sticky actions)."""
-    ale_py.ALEInterface.setLoggerMode(ale_py.LoggerMode.Error)
-    ale = ale_py.ALEInterface()
-    ale.setFloat("repeat_action_probability", 0.0)
-    ale.loadROM(rom)
-    return ale
+    return new_interface(rom, repeat_action_probability=0.0)
 
 
 class SnapshotSlots(ProfileSlots):
@@ -167,10 +163,9 @@ class SnapshotSlots(ProfileSlots):
         self.max_frames = check_int("max_frames", max_frames, 1, 2**31 - 1)
         check_int("num_threads", num_threads, 1, 1024)
         self._cv2 = _cv2()
-        ale_py = load_ale()
         rom = rom_path(spec.game, spec.id)
         self._snap = _snapshots(spec.game, spec.id, p.noop_max)
-        self._ales = [_new_interface(ale_py, rom) for _ in range(self.n_slots)]  # one emulator per slot
+        self._ales = [_new_interface(rom) for _ in range(self.n_slots)]  # one emulator per slot
         first = self._ales[0]
         legal = first.getLegalActionSet() if p.full_action_space else first.getMinimalActionSet()
         self._actions = list(legal)
