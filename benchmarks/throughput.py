@@ -93,7 +93,7 @@ import torch  # noqa: E402
 
 from deepga_cli.engine import run as run_mod  # noqa: E402
 from deepga_cli.engine.config import RunOptions, TrainConfig  # noqa: E402
-from deepga_cli.engine.worker import one_torch_thread  # noqa: E402
+from deepga_cli.engine.worker import one_torch_thread, play_rows  # noqa: E402
 from deepga_cli.envs import env_info, make_slots, resolve_env  # noqa: E402
 from deepga_cli.engine import calibrate  # noqa: E402
 from deepga_cli.policies import hugepages  # noqa: E402
@@ -370,8 +370,7 @@ def main() -> None:
     a = b = c = d = None
     arch = atari_large(n_outputs=n_outputs)
     spec = resolve_env(args.game)
-    # as the run's workers decide it: the calibration beside the noise table (in --cache-dir)
-    rows = SLOTS if args.device != "cpu" else calibrate.individuals_in_play(arch, spec, SLOTS, args.cache_dir)
+    rows = play_rows(arch, args.device, SLOTS, spec, args.cache_dir)  # as the workers: the calibration in --cache-dir
     other = 1 if rows > 1 else 2  # the forward limit is also taken with this many in play
     with one_torch_thread():  # as the workers decide it
         shared_m = BatchedPolicy(arch, args.device).shared_rows(max(1, args.group))
@@ -421,7 +420,7 @@ def main() -> None:
         b = max(fwd, best("other") if runs["other"] else 0.0) * FRAMES_PER_STEP
         where = f"{w} processes x 1 thread" if args.device == "cpu" else args.device
         line = (f"(b) forward limit, {where}, {rows} individual{'s' if rows > 1 else ''} in play per worker"
-                f" (calibrated) x M=1: {fwd:,.0f} forwards/s"
+                f" (`play_rows`) x M=1: {fwd:,.0f} forwards/s"
                 f" ({best('fwd', cpu=True):,.0f} per CPU second; rounds {each('fwd')}; {', '.join(steal['b'])})")
         if runs["other"]:
             line += (f"; {other} in play {best('other'):,.0f}/s (rounds {each('other')}), {_relative(best('other'), fwd)}"

@@ -93,9 +93,9 @@ TINY_RUN = ["train", "--env", "Frostbite", "--arch", "nature-dqn", "--population
             "--noise-length", str(1 << 22), "--workers", "1", "--slots", "2", "--test-episodes", "0"]
 
 
-def test_the_calibration_lies_beside_the_noise_table():
-    assert calibrate.cache_dir_of("/data/deepga/noise/paper-1g.bin").as_posix() == "/data/deepga"
-    assert calibrate.cache_dir_of("/tables/mine.bin") is None  # a --noise-file elsewhere: the default cache folder
+def test_the_calibration_lies_beside_the_noise_table(tmp_path):
+    assert calibrate.cache_dir_of(tmp_path / "cache" / "noise" / "paper-1g.bin") == tmp_path / "cache"
+    assert calibrate.cache_dir_of(tmp_path / "tables" / "mine.bin") is None  # a --noise-file elsewhere: the default
     assert calibrate.cache_dir_of(None) is None
 
 

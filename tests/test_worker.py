@@ -79,7 +79,7 @@ def test_individuals_in_play_never_change_outcomes(table, monkeypatch, tmp_path)
     eps = episodes(work)
     alone, _ = play(spec, arch, table, eps, n_slots=1, parents=[parent])
     for k in (1, 2, 8):
-        monkeypatch.setattr(worker, "play_rows", lambda arch, device, n_slots, env_spec, noise_path=None, k=k: min(k, n_slots))
+        monkeypatch.setattr(worker, "play_rows", lambda arch, device, n_slots, env_spec, cache_dir=None, k=k: min(k, n_slots))
         got, counts = play(spec, arch, table, eps, n_slots=8, group=4, parents=[parent])
         assert got == alone, k
         assert counts["rows"] <= k * counts["forwards"], (k, counts)  # never more individuals in one forward

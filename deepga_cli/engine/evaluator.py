@@ -29,6 +29,7 @@ import traceback
 import numpy as np
 import torch
 
+from deepga_cli.engine.calibrate import cache_dir_of
 from deepga_cli.engine.lifetime import watch_parent
 from deepga_cli.engine.strategies import Outcome, Task
 from deepga_cli.engine.wire import decode_wire, encode_items
@@ -188,7 +189,7 @@ class ProcessEvaluator(Evaluator):
         ctx = mp.get_context("spawn")
         self.n, self.group = n_workers, setup.group
         self.rows = play_rows(Architecture.from_json(setup.arch_json), setup.device, setup.n_slots, setup.env_spec,
-                              setup.noise_path)
+                              cache_dir_of(setup.noise_path))
         self.played = [0] * n_workers  # episodes each worker has played (load balance)
         self.broken = False  # an abandoned play left work queued: no further play
         self.tasks_q = ctx.Queue()

@@ -18,6 +18,7 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
+from deepga_cli.engine.calibrate import cache_dir_of
 from deepga_cli.envs import make_slots
 from deepga_cli.errors import ConfigError
 from deepga_cli.genome.arch import Architecture
@@ -51,7 +52,7 @@ def check_device(device: str) -> None:
                           f"{torch.__version__} sees none; use --device cpu")
 
 
-def play_rows(arch: Architecture, device: str, n_slots: int, env_spec, noise_path=None) -> int:
+def play_rows(arch: Architecture, device: str, n_slots: int, env_spec, cache_dir=None) -> int:
     """How many individuals a worker playing `env_spec` plays at once (each may play several episodes in its row).
 
     Each step reads the weights of every individual in play, then steps
@@ -60,13 +61,13 @@ def play_rows(arch: Architecture, device: str, n_slots: int, env_spec, noise_pat
     the machine, so it is measured once per machine, net and env
     (`deepga_cli.engine.calibrate`; `deepga train --recalibrate` measures
     again); small nets and a GPU fill every slot. Outcomes never depend on it.
-    The measurement is kept in the cache folder of the noise table at `noise_path` (`cache_dir_of`).
+    The measurement is kept in `cache_dir`: the cache folder of the run's noise table (`calibrate.cache_dir_of`).
     """
-    from deepga_cli.engine.calibrate import cache_dir_of, individuals_in_play
+    from deepga_cli.engine.calibrate import individuals_in_play
 
     if device != "cpu":
         return n_slots
-    return individuals_in_play(arch, env_spec, n_slots, cache_dir_of(noise_path))
+    return individuals_in_play(arch, env_spec, n_slots, cache_dir)
 
 
 NORM_CLIP = 5.0  # normalised inputs are clipped to [-5, 5], as the paper's code did
@@ -301,7 +302,7 @@ class EpisodeRunner:
         sizes = [n_slots // lanes + (i < n_slots % lanes) for i in range(lanes)]
         self.max_group = max(1, min(group, min(sizes)))  # episodes of one genome per weight row, at most
         self.max_rows = play_rows(arch, device, min(sizes), env_spec,  # individuals in play per lane, at most
-                                  None if table is None else table.path)
+                                  cache_dir_of(None if table is None else table.path))
         # A lane never has more episodes in play than its rows times their episodes: it builds no slot it could not
         # fill (with 1 individual in play, 8 of 16: half the emulators, and a step copies half the frame stacks).
         sizes = [min(size, self.max_rows * self.max_group) for size in sizes]

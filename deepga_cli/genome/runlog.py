@@ -1,10 +1,10 @@
-"""A run folder's log.jsonl, read: the one reader of its generation records (train's mend, report, ls).
+"""A run folder's log.jsonl, read: the one reader of its generation records (resume, report, plot, runs).
 
 `deepga train` appends one JSON object per generation, fsynced. A run killed
 while writing leaves its last line cut short: that line is not a record and is
 left out. Anything else that is not a record (a damaged or hand-edited line)
 is a damaged log: `strict` readers (`deepga report`, `plot`) say so in one
-line; tolerant ones read up to it (`deepga ls`, and `resume`, which rewrites
+line; tolerant ones read up to it (`deepga runs`, and `resume`, which rewrites
 the log from its checkpoint). A record is an object with whole-number
 ``generation`` and ``frames``, so what a reader computes with them never meets
 a string, a list or a bool.

@@ -58,8 +58,8 @@ def run_status(folder) -> RunStatus | None:
         return None
     records = runlog.read(folder / "log.jsonl", strict=False)  # a damaged log shows what it holds before the damage
     last = records[-1][1] if records else None
-    generation = int(last["generation"]) if last else 0
-    frames = int(last.get("frames", 0)) if last else 0
+    generation = last["generation"] if last else 0  # whole numbers: `runlog` reads only such records
+    frames = last["frames"] if last else 0
     budget, limit = config.get("frames"), config.get("generations")
     if not last:
         state = "empty"
