@@ -4,19 +4,31 @@ Each case is a `deepga train` command line; `outcome` runs it through the CLI
 and returns what must never change by accident: the decoded weights'
 params_sha256 of elite.dga and best.dga, every log.jsonl field but the timing
 ones (a pinned field may not change; a new field may appear), and the scores of `deepga eval` on the elite (.dga and its HDF5
-export).  `python tests/pinned_runs.py` rewrites tests/data/pinned_results.json;
-do that only for a change that must alter results (CHANGELOG says so).
+export).
+
+A forward's last bits are the BLAS's: MKL runs other kernels on an Intel
+AVX-512 CPU than on an AMD EPYC (its AVX2 path), so a maze or MuJoCo score
+differs between them by ~1e-7 (docs/design.md, invariant 2: a run is
+reproducible on the machine it ran on). So tests/data/pinned_results.json
+holds one set of outcomes per kind of machine (`numerics`: the CPU's vendor,
+torch's CPU kernels and torch's version).
+
+    python tests/pinned_runs.py          # a change that must alter results (CHANGELOG says so): this
+                                         # machine's set, the others dropped (they no longer hold)
+    python tests/pinned_runs.py --add    # a kind of machine not pinned yet: its set beside the others
 """
 
 from __future__ import annotations
 
 import json
 import os
+import platform
 import sys
 import tempfile
 from pathlib import Path
 
 import h5py
+import torch
 from click.testing import CliRunner
 
 from deepga_cli.cli.main import cli
@@ -48,6 +60,17 @@ CASES = {
                           "--elite-episodes", "1", "--max-episode-frames", "50", "--obs-norm-policies", "4",
                           "--seed", "9"],
 }
+
+
+def numerics() -> str:
+    """The kind of machine whose results a set of pins holds: CPU vendor, torch's CPU kernels, torch's version."""
+    vendor = platform.processor() or platform.machine()
+    try:
+        with open("/proc/cpuinfo") as f:
+            vendor = next((line.split(":", 1)[1].strip() for line in f if line.startswith("vendor_id")), vendor)
+    except OSError:
+        pass
+    return f"{vendor} {torch.backends.cpu.get_cpu_capability()} torch {torch.__version__}"
 
 
 def invoke(args: list[str]) -> str:
@@ -84,5 +107,7 @@ def all_outcomes(cache_dir: Path) -> dict:
 
 if __name__ == "__main__":
     cache = Path(os.environ.get("DEEPGA_CACHE_DIR") or tempfile.mkdtemp())
-    PINNED.write_text(json.dumps(all_outcomes(cache), indent=1, sort_keys=True) + "\n")
-    print(f"wrote {PINNED}", file=sys.stderr)
+    sets = json.loads(PINNED.read_text()) if "--add" in sys.argv[1:] else {}
+    sets[numerics()] = all_outcomes(cache)
+    PINNED.write_text(json.dumps(sets, indent=1, sort_keys=True) + "\n")
+    print(f"wrote {PINNED}: results of {', '.join(sorted(sets))}", file=sys.stderr)

@@ -310,6 +310,65 @@ def test_the_vector_kernel_gives_an_observation_the_bits_it_gets_alone(arch):
     torch.testing.assert_close(full, policy.forward(w, x), rtol=1e-4, atol=1e-5)  # the other kernel: close, not equal
 
 
+def _placed_blas(monkeypatch, differs):
+    """torch.baddbmm as a BLAS that computes some products otherwise (`differs(b, x, w)`: a bool mask of the
+    batch items given other last bits), as MKL's AVX2 path on an AMD EPYC does; the checks' caches emptied."""
+    from deepga_cli.policies import sparse, torch_net
+
+    real = torch.baddbmm
+
+    def baddbmm(b, x, w):
+        y = real(b, x, w)
+        odd = differs(b, x, w)
+        y[odd] = torch.nextafter(y[odd], torch.full_like(y[odd], math.inf))
+        return y
+
+    monkeypatch.setattr(torch, "baddbmm", baddbmm)
+    monkeypatch.setattr(torch_net, "_BATCH_SAME", {})
+    monkeypatch.setattr(sparse, "_LEAST_ROWS", {})
+
+
+def test_an_individual_gets_its_bits_alone_where_a_batched_product_depends_on_its_place(monkeypatch):
+    """Invariant 2 on a BLAS that treats a batch's items by their place in it (every second item other last
+    bits, as MKL's AVX2 path does on an AMD EPYC for a 512 x 18 or 256 x 17 product of one row): the policy
+    checks the batched call once per layout and makes such products one individual at a time."""
+    rng = np.random.default_rng(8)
+    arch = mlp()
+    K = 5
+    w = torch.from_numpy(np.stack([random_theta(arch, rng) for _ in range(K)]))
+    x = torch.from_numpy(random_obs(arch, rng, K, 1))
+    alone = torch.cat([BatchedPolicy(arch).forward(w[k : k + 1], x[k : k + 1], vector=True) for k in range(K)])
+    _placed_blas(monkeypatch, lambda b, x, w: torch.arange(x.shape[0]) % 2 == 1)
+    policy = BatchedPolicy(arch)
+    assert torch.equal(policy.forward(w, x, vector=True), alone)
+    b, x, w = torch.rand(2, 1, 3), torch.rand(2, 1, 4), torch.rand(2, 4, 3)  # the fake BLAS does differ by place:
+    assert not torch.equal(torch.baddbmm(b, x, w), torch.cat([torch.baddbmm(b[k:k + 1], x[k:k + 1], w[k:k + 1])
+                                                              for k in range(2)]))
+
+
+def test_the_background_forward_pads_to_the_rows_where_a_blas_agrees(monkeypatch):
+    """A BLAS whose matrices of 1-3 rows take other kernels (MKL's AVX2 path on an AMD EPYC): the touched
+    windows' matrices are padded to 4 rows, so the background forward still matches the dense one and runs."""
+    from deepga_cli.envs.maze import MazeSlots
+
+    _placed_blas(monkeypatch, lambda b, x, w: torch.full((x.shape[0],), x.shape[1] < 4))
+    arch = conv_tiny()
+    n = 4
+    slots = MazeSlots("image-hard-maze", n)
+    dense, sparse = BatchedPolicy(arch), BackgroundPolicy(arch, slots.background)
+    assert sparse.least_rows() == 4
+    w = torch.randn(n, arch.n_params, generator=torch.Generator().manual_seed(6)) * 0.05
+    obs = slots.reset_slots(np.arange(n), np.zeros(n, np.int64))
+    rng = np.random.default_rng(2)
+    with torch.inference_mode():
+        for _ in range(5):
+            x = torch.from_numpy(obs).view(n, 1, 84, 84, 4)
+            assert torch.equal(sparse.act(w, x, vector=True, foreground=slots.foreground(np.arange(n))),
+                               dense.act(w, x, vector=True))
+            obs, *_ = slots.step(rng.uniform(-0.7, 0.7, (n, 2)))
+    assert sparse.counts["touched"] >= 2  # the frames after the zero ones took the touched windows' path
+
+
 @pytest.mark.parametrize("threads", [1, 2])
 def test_one_individual_alone_gets_the_bits_it_gets_in_a_batch(threads):
     """An episode must not depend on what else is in play: K = 1 takes torch's other GEMM path unless padded."""
@@ -362,7 +421,7 @@ def test_background_forward_is_the_dense_forward_bit_for_bit(arch, vector):
     n = 6
     slots = MazeSlots("image-hard-maze", n)
     dense, sparse = BatchedPolicy(arch), BackgroundPolicy(arch, slots.background)
-    assert sparse.rows_independent()  # else every call below would run dense: nothing tested
+    assert sparse.least_rows()  # else every call below would run dense: nothing tested
     gen = torch.Generator().manual_seed(4)
     w = torch.randn(n, arch.n_params, generator=gen) * 0.05
     base = sparse.base(w)

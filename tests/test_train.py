@@ -131,11 +131,14 @@ def test_sigkill_at_random_moments_resumes_to_same_result(straight, tmp_path, no
     env = dict(os.environ, DEEPGA_CACHE_DIR=str(noise_cache), PYTHONPATH=str(REPO))
     rng = random.Random(1)
     every = ["--checkpoint-every", "0.3"]
+    start = time.monotonic()  # an uninterrupted run first: the kills fall within its length on any machine
+    subprocess.run(_cli_train(tmp_path / "whole", noise_cache, every), env=env, check=True, capture_output=True)
+    length = time.monotonic() - start
     proc = subprocess.Popen(_cli_train(killed, noise_cache, every), env=env, stdout=subprocess.DEVNULL,
                             stderr=subprocess.PIPE)
     kills = 0
     for _ in range(12):
-        time.sleep(rng.uniform(1.5, 5.0))
+        time.sleep(rng.uniform(0.15, 0.5) * length)  # 1.5-5 s on the 2-core Xeon, where the run takes ~10 s
         if proc.poll() is not None:
             break
         proc.send_signal(signal.SIGKILL)
@@ -147,7 +150,7 @@ def test_sigkill_at_random_moments_resumes_to_same_result(straight, tmp_path, no
         proc = subprocess.Popen(cmd, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
     assert proc.wait(timeout=300) == 0, proc.stderr.read().decode()
     assert kills >= 2
-    assert timing_free(killed) == timing_free(folder)
+    assert timing_free(killed) == timing_free(folder) == timing_free(tmp_path / "whole")
     assert files(killed) == files(folder)
 
 

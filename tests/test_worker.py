@@ -55,8 +55,12 @@ def test_grouped_atari_episodes_equal_one_at_a_time(table):
     two_lanes, _ = play(spec, arch, table, eps, n_slots=8, group=4, parents=[parent], lanes=2)  # the GPU path's turns
     assert two_lanes == alone
     assert alone_counts["observations"] == alone_counts["rows"]  # one slot: no sharing
-    # the weights were read once for several episodes: fewer row reads than episode steps
-    assert counts["observations"] > 1.5 * counts["rows"], counts
+    with one_torch_thread():
+        share = BatchedPolicy(arch).shared_rows(2) == 2  # not on MKL's AVX2 path (an AMD EPYC): rows 1-3 differ
+    if share:  # the weights were read once for several episodes: fewer row reads than episode steps
+        assert counts["observations"] > 1.5 * counts["rows"], counts
+    else:
+        assert counts["observations"] == counts["rows"], counts
     assert len({score for score, _, _ in alone.values()}) > 1 or len({f for _, f, _ in alone.values()}) > 1
 
 
@@ -225,7 +229,8 @@ def test_a_forward_of_both_kernels_counts_two_calls(table):
             lane = runner.lanes[0]
             lane.fill(deque(eps), runner.policy.shared_rows(2))
             lane.launch()
-            kernels = 2 if runner.matrix else 1  # where GEMM rows cannot share, several episodes take the vector kernel
-            assert runner.counts == {"forwards": kernels, "rows": 2, "observations": 3}
+            # where GEMM rows cannot share, several episodes take the vector kernel, each its own row
+            kernels, rows = (2, 2) if runner.matrix else (1, 3)
+            assert runner.counts == {"forwards": kernels, "rows": rows, "observations": 3}
         finally:
             runner.close()

@@ -13,12 +13,14 @@ layers run as in `BatchedPolicy`, on the same first-layer outputs.
 
 The outputs are the dense forward's bit for bit, not just up to rounding: a
 GEMM row of the first layer depends only on that window and the weights,
-whatever other rows share the matrix (two or more rows; one alone takes torch's
-matrix-vector path). That is a property of the BLAS, so it is checked, not
-assumed (`rows_independent`: random weights and windows, every row count this
-path uses against the dense path's matrices), once per architecture, device
-and thread count; where it fails, or a call touches too many windows to gain,
-`forward` runs the dense path itself. So a run, its `eval` and an exported net
+whatever other rows share the matrix, from some number of rows on (one alone
+takes torch's matrix-vector path; MKL's AVX2 path on an AMD EPYC has other
+kernels for fewer than 4 rows). That is a property of the BLAS, so it is
+checked, not assumed (`least_rows`: random weights and windows, every row count
+this path uses against the dense path's matrices), once per architecture,
+device and thread count; the touched windows' matrices are padded to at least
+that many rows, and where no row count agrees, or a call touches too many
+windows to gain, `forward` runs the dense path itself. So a run, its `eval` and an exported net
 agree exactly whichever path played them (docs/design.md, invariants 1-2).
 """
 
@@ -29,10 +31,10 @@ import torch
 
 from deepga_cli.errors import ConfigError
 from deepga_cli.genome.arch import Architecture
-from deepga_cli.policies.torch_net import ACTIVATIONS, BatchedPolicy, conv_layer, scale_uint8
+from deepga_cli.policies.torch_net import ACTIVATIONS, BatchedPolicy, conv_layer, products, scale_uint8
 
 MAX_GROUP = 8  # observations per individual the exactness check covers (EpisodeRunner's default group)
-_INDEPENDENT: dict[tuple, bool] = {}  # rows_independent: key -> result
+_LEAST_ROWS: dict[tuple, int] = {}  # least_rows: key -> result
 
 
 class BackgroundPolicy(BatchedPolicy):
@@ -84,34 +86,36 @@ class BackgroundPolicy(BatchedPolicy):
             raise ConfigError(f"weights for {self.arch.name!r} must be float32 of shape (K, {self.n_params}), "
                               f"got {weights.dtype} {tuple(weights.shape)}")
         K = weights.shape[0]
-        if K < 2:  # one matrix alone may take another GEMM path: always two (see BatchedPolicy.forward)
-            return self.base(weights.expand(2, -1))[:K] if K else weights.new_zeros(0, self.base_size)
+        if K == 0:
+            return weights.new_zeros(0, self.base_size)
         first = self._steps[0]
         w = weights[:, first.w_off : first.w_off + first.w_size]
         b = weights[:, first.b_off : first.b_off + first.units].unsqueeze(1)
         return conv_layer(self._bg.expand(K, *self._bg.shape), w, b, first, K).reshape(K, self.base_size)
 
-    def rows_independent(self) -> bool:
-        """Whether a first-layer GEMM row gets the same bits in a matrix of 2..max_rows rows as in the dense
-        path's matrices (one observation's windows, up to MAX_GROUP observations'), with the current threads."""
+    def least_rows(self) -> int:
+        """The least r such that a first-layer GEMM row gets the same bits in a matrix of any r..max_rows rows as
+        in the dense path's matrices (one observation's windows, up to MAX_GROUP observations'), with the
+        current threads; 0 where no such r <= max_rows exists."""
         key = self._key + (torch.get_num_threads(),)
-        ok = _INDEPENDENT.get(key)
-        if ok is None:
+        least = _LEAST_ROWS.get(key)
+        if least is None:
             first = self._steps[0]
             depth = first.w_shape[0] * first.w_shape[1] * first.w_shape[2]
             gen = torch.Generator().manual_seed(2)
             w = (torch.randn(2, depth, first.units, generator=gen) * 0.05).to(self.device)
             b = torch.randn(2, 1, first.units, generator=gen).to(self.device)
-            ok = True
+            worst = 1  # the most rows seen to differ (one row always may: the matrix-vector path)
             with torch.inference_mode():
                 for m in range(1, MAX_GROUP + 1):
                     full_x = torch.rand(2, m * self._windows, depth, generator=gen).to(self.device)
-                    full = torch.baddbmm(b, full_x, w)
-                    for t in range(2, min(self.max_rows, m * self._windows) + 1):
+                    full = products(b, full_x, w)
+                    for t in range(worst + 1, min(self.max_rows, m * self._windows) + 1):
                         pick = torch.randperm(m * self._windows, generator=gen)[:t].sort().values.to(self.device)
-                        ok &= torch.equal(torch.baddbmm(b, full_x[:, pick].contiguous(), w), full[:, pick])
-            _INDEPENDENT[key] = ok = bool(ok)
-        return ok
+                        if not torch.equal(products(b, full_x[:, pick].contiguous(), w), full[:, pick]):
+                            worst = t
+            _LEAST_ROWS[key] = least = worst + 1 if worst < self.max_rows else 0
+        return least
 
     @torch.no_grad()
     def forward(self, weights, obs, vector: bool = False, foreground=None, base=None) -> torch.Tensor:
@@ -137,11 +141,6 @@ class BackgroundPolicy(BatchedPolicy):
             self.counts["dense"] += 1
             return super().forward(weights, x, vector)
         i, top, left, bottom, right = (np.asarray(a, dtype=np.int64).reshape(-1) for a in foreground)
-        if K == 1:  # the GEMMs always see two individuals, as `base` (one alone may take another path)
-            x = x.expand(2, *x.shape[1:])
-            i, top, left, bottom, right = np.concatenate([i, i + M]), *(np.tile(t, 2) for t in (top, left, bottom, right))
-            base = None if base is None else torch.as_tensor(base, device=self.device).expand(2, -1)
-            return self._forward_touched(weights.expand(2, -1), x, i, (top, left, bottom, right), base, vector)[:1]
         return self._forward_touched(weights, x, i, (top, left, bottom, right), base, vector)
 
     def _touched(self, n_obs: int, i: np.ndarray, box) -> np.ndarray:
@@ -174,8 +173,9 @@ class BackgroundPolicy(BatchedPolicy):
         obs_t, win = where // (ho * wo), where % (ho * wo)
         ind = obs_t // M  # individual of each touched window
         counts = np.bincount(ind, minlength=K)
-        rows = max(2, int(counts.max()))
-        if rows > self.max_rows or not self.rows_independent():
+        least = self.least_rows()
+        rows = max(least, int(counts.max()))
+        if rows > self.max_rows or not least:
             self.counts["dense"] += 1
             return super().forward(weights, x, vector)
         self.counts["touched"] += 1
@@ -197,7 +197,7 @@ class BackgroundPolicy(BatchedPolicy):
         patches = patches.view(torch.uint8).view(K, rows, k * k * ch)
         w = weights[:, first.w_off : first.w_off + first.w_size].view(K, k * k * ch, first.units)
         b = weights[:, first.b_off : first.b_off + first.units].unsqueeze(1)
-        y = torch.baddbmm(b, scale_uint8(patches), w)  # (K, rows, units)
+        y = products(b, scale_uint8(patches), w)  # (K, rows, units)
         base = self.base(weights) if base is None else torch.as_tensor(base, device=self.device)
         if base.shape != (K, self.base_size):
             raise ConfigError(f"base for {K} individuals must have shape ({K}, {self.base_size}), got {tuple(base.shape)}")

@@ -35,7 +35,8 @@ from deepga_cli.errors import ConfigError
 from deepga_cli.genome.arch import Architecture, conv_out, same_pads
 
 _SHARED_ROWS: dict[tuple, tuple[int, int]] = {}  # BatchedPolicy.shared_rows: key -> (result, limit checked)
-_ALONE_OK: dict[tuple, bool] = {}  # BatchedPolicy._alone_ok: key -> one individual alone gets its batch bits
+_BATCH_SAME: dict[tuple, bool] = {}  # products: operands' layout and threads -> the batched call gives each item its bits alone
+_CHECK_FLOATS = 1 << 21  # products whose operands hold more are made one by one unchecked: the call's cost is then noise
 ACTIVATIONS = {"relu": torch.relu_, "tanh": torch.tanh_, "linear": lambda x: x}  # in place: our buffers
 # The same activations written into `out` (a view: the inside of a padded input), the same bits as in place.
 _ACTIVATIONS_INTO = {"relu": lambda x, out: torch.clamp_min(x, 0.0, out=out), "tanh": lambda x, out: torch.tanh(x, out=out),
@@ -187,26 +188,7 @@ class BatchedPolicy:
         K, M = x.shape[:2]
         if K * M == 0:
             return x.new_zeros(K, M, self.n_outputs, dtype=torch.float32)
-        if K == 1 and not self._alone_ok(x.shape[1], vector):
-            # One matrix alone may take another GEMM path in torch (threaded over its reduction): other
-            # bits than the same row inside a batch. Two rows keep every individual's outputs the same
-            # whatever else is in play, so an episode never depends on its neighbours (docs/design.md, invariant 2).
-            return self.forward(weights.expand(2, -1), x.expand(2, *x.shape[1:]), vector)[:1]
         return self._forward(weights, x, vector=vector)
-
-    def _alone_ok(self, m: int, vector: bool = False) -> bool:
-        """Whether one individual alone gets the bits it gets in a batch (checked once per shape, kernel and
-        threads; on one thread it does for every registered net, so a worker's last episode costs one forward, not two)."""
-        key = self._key + (torch.get_num_threads(), m, vector)
-        ok = _ALONE_OK.get(key)
-        if ok is None:
-            gen = torch.Generator().manual_seed(1)
-            w = (torch.randn(2, self.n_params, generator=gen) * 0.05).to(self.device)
-            x = torch.rand(2, m, *self.arch.input_shape, generator=gen).to(self.device)
-            with torch.inference_mode():
-                alone, both = self._forward(w[:1], x[:1], vector=vector), self._forward(w, x, vector=vector)
-                ok = _ALONE_OK[key] = bool(torch.equal(alone, both[:1]))
-        return ok
 
     def _forward(self, weights: torch.Tensor, x: torch.Tensor, start: int = 0, vector: bool = False) -> torch.Tensor:
         """Layers `start` on; x (K, M, ...) is their input (the observations when `start` is 0)."""
@@ -223,13 +205,12 @@ class BatchedPolicy:
             if act is not None:
                 x, act = ACTIVATIONS[act](x), None
             if vector:
-                # One row per matrix: torch's matrix-vector path, whose bits depend on that row alone
-                # (and not on K: checked by _alone_ok and tests/test_policies.py).
+                # One row per matrix: torch's matrix-vector path, whose bits depend on that row alone.
                 x, wk = x.reshape(K, rows, -1), w.view(K, *step.w_shape)
                 if rows == 1:
-                    x = torch.baddbmm(b, x, wk)
+                    x = products(b, x, wk)
                 else:  # observations of one individual: one product each
-                    x = torch.cat([torch.baddbmm(b, x[:, j : j + 1], wk) for j in range(rows)], 1)
+                    x = torch.cat([products(b, x[:, j : j + 1], wk) for j in range(rows)], 1)
             else:
                 x = x.reshape(K, rows, -1)
                 if rows == 1:
@@ -237,7 +218,7 @@ class BatchedPolicy:
                     # several. Two rows (a copy) cost the same weight read and make every observation's
                     # outputs independent of how many observations of its individual share the call.
                     rows, x = 2, x.expand(K, 2, x.shape[2]).contiguous()
-                x = torch.baddbmm(b, x, w.view(K, *step.w_shape))
+                x = products(b, x, w.view(K, *step.w_shape))
             x = ACTIVATIONS[step.act](x)
         if act is not None:  # a net ending in a conv
             x = ACTIVATIONS[act](x)
@@ -315,8 +296,55 @@ def conv_layer(x: torch.Tensor, w: torch.Tensor, b: torch.Tensor, step: _Step, K
     sn, sh, sw, _ = x.stride()  # contiguous NHWC: sw == c, so a patch row's (kw, C) is one contiguous run
     patches = x.as_strided((n, ho, wo, k, k * c), (sn, sh * s, sw * s, sh, 1))
     patches = patches.reshape(K, (n // K) * ho * wo, k * k * c)  # the one copy: im2col
-    y = torch.baddbmm(b, patches, w.view(K, k * k * c, step.units))
+    y = products(b, patches, w.view(K, k * k * c, step.units))
     return y.view(n, ho, wo, step.units)
+
+
+def products(b: torch.Tensor, x: torch.Tensor, w: torch.Tensor) -> torch.Tensor:
+    """``b + x @ w`` for each of K individuals, (K, 1, o), (K, r, n), (K, n, o) -> (K, r, o), each with the bits of
+    its own product made alone, whatever else is in the call (docs/design.md, invariant 2).
+
+    One batched call where it gives every item those bits, else one call per individual: a BLAS may treat
+    the items of a batch differently by their place in it (MKL's AVX2 path on an AMD EPYC does so for
+    small products, 512 x 18 or 256 x 17 with one row: every second item gets other last bits). Which it
+    is depends on the BLAS, the CPU, the operands' shapes and strides and the threads, so it is checked,
+    not assumed, once per such key (`_batch_same`). Products of large operands are made one by one
+    unchecked: each call then costs far more than the per-call overhead the batch saves.
+    """
+    K = x.shape[0]
+    if K == 1 or _batch_same(b, x, w):
+        return torch.baddbmm(b, x, w)
+    return torch.cat([torch.baddbmm(b[k : k + 1], x[k : k + 1], w[k : k + 1]) for k in range(K)])
+
+
+def _batch_same(b: torch.Tensor, x: torch.Tensor, w: torch.Tensor) -> bool:
+    """Whether one batched `baddbmm` of operands laid out as these gives each item the bits of its own call:
+    random data in the same shapes and strides, checked once per layout, device and thread count."""
+    key = (x.device.type, torch.get_num_threads()) + tuple((t.shape, t.stride()) for t in (b, x, w))
+    ok = _BATCH_SAME.get(key)
+    if ok is None:
+        if sum(t.numel() for t in (b, x, w)) > _CHECK_FLOATS:
+            ok = False
+        else:
+            gen = torch.Generator().manual_seed(4)
+            b2, x2, w2 = (_random_like(t, gen) for t in (b, x, w))
+            with torch.inference_mode():
+                batch = torch.baddbmm(b2, x2, w2)
+                ok = all(torch.equal(batch[k : k + 1], torch.baddbmm(b2[k : k + 1], x2[k : k + 1], w2[k : k + 1]))
+                         for k in range(x.shape[0]))
+        _BATCH_SAME[key] = ok
+    return ok
+
+
+def _random_like(t: torch.Tensor, gen: torch.Generator) -> torch.Tensor:
+    """Random floats in `t`'s shape and strides (a weight view's rows lie n_params apart: only its own
+    elements are written, so the rest of the span costs address space, not memory; a broadcast dimension,
+    stride 0, repeats its one entry as in `t`)."""
+    span = 1 + sum((size - 1) * stride for size, stride in zip(t.shape, t.stride()))
+    base = torch.empty(span, dtype=t.dtype, device=t.device)
+    distinct = [size if stride else 1 for size, stride in zip(t.shape, t.stride())]
+    base.as_strided(distinct, t.stride()).copy_(torch.rand(distinct, generator=gen) - 0.5)
+    return base.as_strided(t.shape, t.stride())
 
 
 def _padded(shape: tuple[int, ...], device: torch.device) -> torch.Tensor:
