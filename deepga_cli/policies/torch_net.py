@@ -36,7 +36,7 @@ from deepga_cli.genome.arch import Architecture, conv_out, same_pads
 
 _SHARED_ROWS: dict[tuple, tuple[int, int]] = {}  # BatchedPolicy.shared_rows: key -> (result, limit checked)
 _BATCH_SAME: dict[tuple, bool] = {}  # products: operands' layout and threads -> the batched call gives each item its bits alone
-_CHECK_FLOATS = 1 << 21  # products whose operands hold more are made one by one unchecked: the call's cost is then noise
+_CHECK_FLOATS = 1 << 21  # products whose operands hold more are not checked: one call each on a CPU, batched on a GPU
 ACTIVATIONS = {"relu": torch.relu_, "tanh": torch.tanh_, "linear": lambda x: x}  # in place: our buffers
 # The same activations written into `out` (a view: the inside of a padded input), the same bits as in place.
 _ACTIVATIONS_INTO = {"relu": lambda x, out: torch.clamp_min(x, 0.0, out=out), "tanh": lambda x, out: torch.tanh(x, out=out),
@@ -308,8 +308,9 @@ def products(b: torch.Tensor, x: torch.Tensor, w: torch.Tensor) -> torch.Tensor:
     the items of a batch differently by their place in it (MKL's AVX2 path on an AMD EPYC does so for
     small products, 512 x 18 or 256 x 17 with one row: every second item gets other last bits). Which it
     is depends on the BLAS, the CPU, the operands' shapes and strides and the threads, so it is checked,
-    not assumed, once per such key (`_batch_same`). Products of large operands are made one by one
-    unchecked: each call then costs far more than the per-call overhead the batch saves.
+    not assumed, once per such key (`_batch_same`). Products of large operands are not checked (the check
+    would hold K random copies of them): on a CPU they are made one by one, each call then costing far more
+    than the per-call overhead the batch saves; on a GPU, whose speed is the batched call, they stay batched.
     """
     K = x.shape[0]
     if K == 1 or _batch_same(b, x, w):
@@ -324,7 +325,7 @@ def _batch_same(b: torch.Tensor, x: torch.Tensor, w: torch.Tensor) -> bool:
     ok = _BATCH_SAME.get(key)
     if ok is None:
         if sum(t.numel() for t in (b, x, w)) > _CHECK_FLOATS:
-            ok = False
+            ok = x.device.type != "cpu"
         else:
             gen = torch.Generator().manual_seed(4)
             b2, x2, w2 = (_random_like(t, gen) for t in (b, x, w))
