@@ -22,7 +22,6 @@ from __future__ import annotations
 
 import json
 import os
-import platform
 import sys
 import tempfile
 from pathlib import Path
@@ -32,6 +31,7 @@ import torch
 from click.testing import CliRunner
 
 from deepga_cli.cli.main import cli
+from deepga_cli.genome.cpus import cpu_vendor
 
 PINNED = Path(__file__).parent / "data" / "pinned_results.json"
 # Log fields that measure wall-clock time, not the result.
@@ -64,13 +64,7 @@ CASES = {
 
 def numerics() -> str:
     """The kind of machine whose results a set of pins holds: CPU vendor, torch's CPU kernels, torch's version."""
-    vendor = platform.processor() or platform.machine()
-    try:
-        with open("/proc/cpuinfo") as f:
-            vendor = next((line.split(":", 1)[1].strip() for line in f if line.startswith("vendor_id")), vendor)
-    except OSError:
-        pass
-    return f"{vendor} {torch.backends.cpu.get_cpu_capability()} torch {torch.__version__}"
+    return f"{cpu_vendor()} {torch.backends.cpu.get_cpu_capability()} torch {torch.__version__}"
 
 
 def invoke(args: list[str]) -> str:

@@ -11,6 +11,7 @@ from click.testing import CliRunner
 
 from deepga_cli.cli.main import cli
 from deepga_cli.engine import provenance
+from deepga_cli.genome import cpus
 from deepga_cli.engine.loggers import scalars
 from helpers import assert_one_error_line
 
@@ -115,6 +116,7 @@ def test_config_json_records_command_versions_and_platform(tmp_path, noise_cache
     p = json.loads((folder / "config.json").read_text())["provenance"]
     assert set(p["versions"]) == set(provenance.LIBRARIES) and p["versions"]["torch"] and p["versions"]["numpy"]
     assert p["deepga"] and p["platform"] and p["python"]
+    assert p["cpu"] == cpus.cpu_model() and p["cpu"]  # a CPU forward's last bits are its kind's
     assert "command" in p
 
 

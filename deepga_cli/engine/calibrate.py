@@ -40,7 +40,6 @@ from __future__ import annotations
 import hashlib
 import json
 import os
-import platform
 import subprocess
 import sys
 import threading
@@ -56,7 +55,7 @@ from deepga_cli.envs import EnvSpec, make_slots
 from deepga_cli.errors import DeepgaError
 from deepga_cli.genome.arch import Architecture
 from deepga_cli.genome.atomic import write_atomic
-from deepga_cli.genome.cpus import available_cpus
+from deepga_cli.genome.cpus import available_cpus, cpu_model
 from deepga_cli.genome.noise import default_cache_dir
 from deepga_cli.policies import hugepages
 from deepga_cli.policies.torch_net import BatchedPolicy, obs_to_input
@@ -82,14 +81,8 @@ class CalibrationError(DeepgaError):
 
 def machine() -> dict:
     """What the answer depends on besides the net: the CPU, its usable cores, torch and its kernels' ISA."""
-    model = platform.processor() or platform.machine()
-    try:
-        with open("/proc/cpuinfo") as f:
-            model = next((line.split(":", 1)[1].strip() for line in f if line.startswith("model name")), model)
-    except OSError:
-        pass
     env = {k: os.environ[k] for k in ("MKL_ENABLE_INSTRUCTIONS", "ONEDNN_MAX_CPU_ISA", "MKL_CBWR") if k in os.environ}
-    return {"cpu": model, "cores": available_cpus(), "torch": torch.__version__,
+    return {"cpu": cpu_model(), "cores": available_cpus(), "torch": torch.__version__,
             "isa": torch.backends.cpu.get_cpu_capability(), "env": env}
 
 
