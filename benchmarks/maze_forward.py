@@ -61,7 +61,7 @@ def main() -> None:
     for a in actions[:10]:  # past the zero frames of the reset
         obs, *_ = slots.step(a)
     print(f"conv-tiny ({arch.n_params:,} parameters), {n} slots, {args.steps} steps of running episodes, 1 thread; "
-          f"rows independent: {sparse.rows_independent()}")
+          f"least rows whose bits agree (0: none): {sparse.least_rows()}")
 
     modules = [module_from_flat(arch, w[k].numpy()) for k in range(min(n, 16))]
     t = {"naive": 0.0, "dense": 0.0, "background": 0.0, "floor": 0.0, "step": 0.0}
