@@ -55,7 +55,7 @@ def test_tiny_run_gives_its_pinned_result(name, tmp_path, noise_cache):
     got = pinned_runs.outcome(name, tmp_path, noise_cache)
     mine = pinned_runs.numerics()
     exact = mine in SETS
-    want = SETS[mine if exact else sorted(SETS)[0]][name]
+    want = SETS[mine if exact else min(SETS)][name]
     assert len(got["log"]) == len(want["log"])
     view = _pinned_view(got, want)
     if exact:
@@ -65,7 +65,7 @@ def test_tiny_run_gives_its_pinned_result(name, tmp_path, noise_cache):
             assert view[key] == want[key], key
         return
     _near({k: view[k] for k in want}, want, name)
-    pytest.skip(f"no pins for this machine ({mine}): its results agree to {RTOL:g} with those of {sorted(SETS)[0]}; "
+    pytest.skip(f"no pins for this machine ({mine}): its results agree to {RTOL:g} with those of {min(SETS)}; "
                 "`python tests/pinned_runs.py --add` pins them")
 
 
@@ -77,7 +77,7 @@ def test_every_case_is_pinned():
 
 def test_another_machines_pins_allow_last_bits_only():
     """The comparison used where this machine has no pins: a float's last bits pass; a change does not."""
-    want = SETS[sorted(SETS)[0]]["maze-ns"]
+    want = SETS[min(SETS)]["maze-ns"]
     near = json.loads(json.dumps(want))
     near["log"][0]["elite_score"] *= 1 + 1e-7
     _near(near, want, "maze-ns")
