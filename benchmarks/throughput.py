@@ -512,7 +512,7 @@ def _settings(arch, spec, rows: int, shared_m: int, device: str, cache_dir) -> s
         per = ", ".join(f"K={k} {1e3 * s:.2f}" for k, s in sorted(found["seconds"].items(), key=lambda kv: int(kv[0])))
         measured = (f" (calibrated {found['measured']} in {found['workers']} processes, CPU ms per individual step,"
                     f" forward and env step: {per}; `deepga train --recalibrate` measures again)")
-    return (f"{rows} individual{'s' if rows > 1 else ''} in play per worker{measured}; up to {shared_m} episodes"
+    return (f"{rows} individual{'s' if rows > 1 else ''} in play per worker{measured}; up to {shared_m} episode{'s' if shared_m > 1 else ''}"
             f" of one individual per forward (`shared_rows`); 1 torch thread per worker;"
             f" CPU kernels {torch.backends.cpu.get_cpu_capability()}")
 
