@@ -312,10 +312,14 @@ def products(b: torch.Tensor, x: torch.Tensor, w: torch.Tensor) -> torch.Tensor:
     would hold K random copies of them): on a CPU they are made one by one, each call then costing far more
     than the per-call overhead the batch saves; on a GPU, whose speed is the batched call, they stay batched.
     """
-    K = x.shape[0]
-    if K == 1 or _batch_same(b, x, w):
+    if x.shape[0] == 1 or _batch_same(b, x, w):
         return torch.baddbmm(b, x, w)
-    return torch.cat([torch.baddbmm(b[k : k + 1], x[k : k + 1], w[k : k + 1]) for k in range(K)])
+    return _one_by_one(b, x, w)
+
+
+def _one_by_one(b: torch.Tensor, x: torch.Tensor, w: torch.Tensor) -> torch.Tensor:
+    """`products` made one individual at a time: each item's own call."""
+    return torch.cat([torch.baddbmm(b[k : k + 1], x[k : k + 1], w[k : k + 1]) for k in range(x.shape[0])])
 
 
 def _batch_same(b: torch.Tensor, x: torch.Tensor, w: torch.Tensor) -> bool:
@@ -330,9 +334,7 @@ def _batch_same(b: torch.Tensor, x: torch.Tensor, w: torch.Tensor) -> bool:
             gen = torch.Generator().manual_seed(4)
             b2, x2, w2 = (_random_like(t, gen) for t in (b, x, w))
             with torch.inference_mode():
-                batch = torch.baddbmm(b2, x2, w2)
-                ok = all(torch.equal(batch[k : k + 1], torch.baddbmm(b2[k : k + 1], x2[k : k + 1], w2[k : k + 1]))
-                         for k in range(x.shape[0]))
+                ok = torch.equal(torch.baddbmm(b2, x2, w2), _one_by_one(b2, x2, w2))
         _BATCH_SAME[key] = ok
     return ok
 
