@@ -63,20 +63,26 @@ the share of the emulator-only rate reached (target >= 0.85).
 (a), (b), (d) and (e) are measured in --repeats rounds (3), taken in turns, and
 each is its best round: on a shared VM a neighbour's busy minute then costs
 one round, not one part's figure (every round is printed). (c) runs once,
-after them; then (a), (b), (d) and (e) are measured once more, and the summary
-also gives (c)'s ratios against those: the VM's speed drifts over minutes,
-and limits measured on both sides of (c) bracket that drift.
+after them, and after each of its generations, while its workers wait, one
+more round of (a), (b), (d) and (e) is measured (on a CPU). The summary gives
+(c)'s ratios against the best rounds and, paired, the median over generations
+2.. of each generation's rate over the limit measured on both sides of it
+(the geometric mean of the rounds after the generation before it and after
+it): the speed of a shared VM drifts over minutes, by up to a third inside
+one run on the VMs measured, and a paired ratio moves with it.
 
-The default run takes about 15 minutes on 2 cores (~7 of them (c)); it uses
+The default run takes about 25 minutes on 2 cores (~7 of them (c)); it uses
 the paper's 1 GB noise table from the cache (built on first use, ~1 min).
 """
 
 from __future__ import annotations
 
 import argparse
+import math
 import multiprocessing as mp
 import os
 import platform
+import statistics
 import sys
 import tempfile
 import threading
@@ -262,15 +268,17 @@ def _rss_anon_mb(pid: int) -> float:
 
 
 class MemorySampler(threading.Thread):
-    """The largest private memory (RssAnon, MB) of any child process, sampled until stopped."""
+    """The largest private memory (RssAnon, MB) of any child process, sampled until stopped (not while `paused`
+    is set: the limits measured between generations run in child processes of their own)."""
 
     def __init__(self, every: float = 0.2):
         super().__init__(daemon=True)
-        self.every, self.peak, self._halt = every, 0.0, threading.Event()
+        self.every, self.peak, self._halt, self.paused = every, 0.0, threading.Event(), threading.Event()
 
     def run(self) -> None:
         while not self._halt.wait(self.every):
-            self.peak = max([self.peak] + [_rss_anon_mb(p) for p in _children()])
+            if not self.paused.is_set():
+                self.peak = max([self.peak] + [_rss_anon_mb(p) for p in _children()])
 
     def stop(self) -> float:
         self._halt.set()
@@ -278,7 +286,9 @@ class MemorySampler(threading.Thread):
         return self.peak
 
 
-def end_to_end(args) -> dict:
+def end_to_end(args, between=None) -> dict:
+    """(c): a training run; `between()`, if given, is called after each generation while the run waits (its
+    workers idle), and its time is in no generation's."""
     config = TrainConfig(env=args.game, arch="atari-large", population=args.population, truncation=args.truncation,
                          sigma=0.002, elite_candidates=args.candidates, elite_episodes=args.elite_episodes,
                          frames=10**12, generations=args.generations, seed=args.seed,
@@ -288,18 +298,28 @@ def end_to_end(args) -> dict:
     with tempfile.TemporaryDirectory() as tmp:
         run = run_mod.start(Path(tmp) / "run", config, options, cache_dir=args.cache_dir)
         sampler.start()
-        marks, frames, cpu = [time.perf_counter()], [], []
+        gen_s, frames, busy, workers = [], [], [], None
+        start, cpu0 = time.perf_counter(), 0.0
         for record in run_mod.train(run):
-            marks.append(time.perf_counter())
+            gen_s.append(time.perf_counter() - start)
             frames.append(record["generation_frames"])
-            cpu.append(_cpu_seconds(_children()))  # the workers' (the resource tracker's is ~0)
+            workers = workers or _children()  # the run's workers (and the resource tracker, ~0 CPU)
+            # The share of the generation's wall time the workers computed; the rest they waited, at the
+            # end of a phase (population, elite re-evaluation), for the other workers' last episodes.
+            busy.append((_cpu_seconds(workers) - cpu0) / (args.workers * gen_s[-1]))
+            if between is not None:
+                sampler.paused.set()
+                between()
+                sampler.paused.clear()
+            start, cpu0 = time.perf_counter(), _cpu_seconds(workers)
         peak = sampler.stop()
-    steady = sum(frames[1:]) / (marks[-1] - marks[1]) if len(frames) > 1 else float("nan")
-    # The share of the wall time the workers computed over generations 2..: the rest they waited, at the
-    # end of a phase (population, elite re-evaluation), for the other workers' last episodes.
-    busy = (cpu[-1] - cpu[0]) / (args.workers * (marks[-1] - marks[1])) if len(frames) > 1 else float("nan")
-    return {"steady": steady, "overall": sum(frames) / (marks[-1] - marks[0]), "frames": frames,
-            "gen_s": np.diff(marks).round(1).tolist(), "worker_mb": peak, "busy": busy}
+    later = slice(1, None)  # generations 2..: generation 1 includes starting the workers
+    steady = sum(frames[later]) / sum(gen_s[later]) if len(frames) > 1 else float("nan")
+    steady_busy = (sum(b * s for b, s in zip(busy[later], gen_s[later])) / sum(gen_s[later])
+                   if len(frames) > 1 else float("nan"))
+    return {"steady": steady, "overall": sum(frames) / sum(gen_s), "frames": frames,
+            "gen_s": np.round(gen_s, 1).tolist(), "rates": [f / s for f, s in zip(frames, gen_s)],
+            "worker_mb": peak, "busy": steady_busy}
 
 
 # (d) the naive baseline ----------------------------------------------------------------------------------------
@@ -337,6 +357,30 @@ def naive(game: str, workers: int, seconds: float) -> tuple[float, float]:
     """Game frames per wall second and per CPU second, over all processes."""
     out = _parallel(_naive_worker, [(game, seconds, i + 1) for i in range(workers)])
     return sum(f / s for f, s, _ in out), sum(f / cpu for f, _, cpu in out)
+
+
+def limits_round(game: str, workers: int, seconds: float, n_outputs: int, rows: int, other: int,
+                 with_e: bool) -> dict:
+    """One round of the CPU limits: a, b (the faster of `rows` and `other` individuals in play), their ceiling,
+    d and, if `with_e`, e; game frames/s."""
+    a = max(emulator_limit(game, workers, seconds).values())
+    b = max(forward_limit(n_outputs, workers, seconds, k, 1)[0] for k in (rows, other)) * FRAMES_PER_STEP
+    out = {"a": a, "b": b, "ceiling": 1 / (1 / a + 1 / b), "d": naive(game, workers, seconds)[0]}
+    if with_e:
+        out["e"] = interleaved_limit(game, workers, seconds, rows)
+    return out
+
+
+def paired(rates: list[float], rounds: list[dict], key: str) -> list[float]:
+    """Each generation from the 2nd on over `key` measured on both sides of it (the rounds after the generation
+    before it and after it; their geometric mean): a ratio that follows the VM's drift."""
+    return [rates[g] / math.sqrt(rounds[g - 1][key] * rounds[g][key]) for g in range(1, min(len(rates), len(rounds)))]
+
+
+def _median_of(ratios: list[float], unit: str = "") -> str:
+    """'1.15x (generations 2..4: 1.12/1.15/1.18)'."""
+    return (f"{statistics.median(ratios):.2f}{unit} (generations 2..{len(ratios) + 1}: "
+            + "/".join(f"{r:.2f}" for r in ratios) + ")")
 
 
 # ----------------------------------------------------------------------------------------------------------------
@@ -448,44 +492,48 @@ def main() -> None:
               f"{'s' if rows > 1 else ''} in play and their emulator step, nothing else: {e:,.0f} game frames/s"
               + (f" = {e / combined:.2f} of the ceiling (each evicts the other's caches)" if combined else "")
               + f" (rounds {each('inter')}; {', '.join(steal['e'])})")
+    rounds: list[dict] = []  # the limits, one round after each generation of (c), its workers idle
     if "c" not in skip:
+        pair = args.device == "cpu" and not {"a", "b", "d"} & skip
+        between = (lambda: rounds.append(limits_round(args.game, w, args.seconds, n_outputs, rows, other,
+                                                      e is not None))) if pair else None
         t0 = _cpu_times()
-        r = end_to_end(args)
+        r = end_to_end(args, between)
         c = r["steady"]
         print(f"(c) deepga end to end, N = {args.population} + 1, T = {args.truncation}, {args.candidates} candidates x"
               f" {args.elite_episodes} episodes, group {args.group}: {c:,.0f} game frames/s over generations 2..{len(r['frames'])}"
-              f" ({r['overall']:,.0f} including start-up); generations {r['frames']} frames in {r['gen_s']} s;"
+              f" ({r['overall']:,.0f} including start-up); generations {r['frames']} frames in {r['gen_s']} s"
+              f" ({'/'.join(f'{v:,.0f}' for v in r['rates'])} game frames/s);"
               f" workers busy {r['busy']:.2f} of the time; worker private memory peak {r['worker_mb']:,.0f} MB"
               f" ({_steal_since(t0)})")
-    after = None
-    if c and combined and d and args.device == "cpu":
-        # The same limits once more, right after (c): the VM's speed drifts over minutes, and the best rounds
-        # above were all taken before (c); a ratio against limits measured on both sides of it brackets the drift.
-        a2 = max(emulator_limit(args.game, w, args.seconds).values())
-        b2 = max(forward_limit(n_outputs, w, args.seconds, k, 1)[0] for k in (rows, other)) * FRAMES_PER_STEP
-        d2 = naive(args.game, w, args.seconds)[0]
-        e2 = interleaved_limit(args.game, w, args.seconds, rows) if e else None
-        after = (1 / (1 / a2 + 1 / b2), d2, e2)
-        print(f"right after (c), one round: a = {a2:,.0f}, b = {b2:,.0f}, ceiling {after[0]:,.0f}, d = {d2:,.0f}"
-              + (f", e = {e2:,.0f}" if e2 else "") + " game frames/s")
+        for i, got in enumerate(rounds):
+            print(f"    after generation {i + 1}, one round: a = {got['a']:,.0f}, b = {got['b']:,.0f}, ceiling"
+                  f" {got['ceiling']:,.0f}, d = {got['d']:,.0f}" + (f", e = {got['e']:,.0f}" if "e" in got else "")
+                  + " game frames/s")
+    # Paired: each generation against the limits measured right before and right after it. The VM's speed
+    # drifts over minutes (by a third on the shared VMs measured), more than the best rounds taken before (c)
+    # can bracket; a paired ratio moves with it.
+    pairs = len(rounds) > 1
     print(f"load average after {os.getloadavg()[0]:.2f}")
     print("summary (targets in brackets: issue 25's ratios, issue 4's per-core and memory figures):")
     if c:
         if d:
             print(f"  (c) / (d), over the naive baseline: {c / d:.2f}x [>= 1.2x; issue 4 asked 4x]"
-                  + (f"; against (d) right after (c): {c / after[1]:.2f}x" if after else ""))
+                  + (f"; paired with (d) on both sides of each generation: {_median_of(paired(r['rates'], rounds, 'd'), 'x')}"
+                     if pairs else ""))
         if combined:
             print(f"  (c) / ceiling, efficiency: {c / combined:.2f} [>= 0.9] = workers busy {r['busy']:.2f}"
                   f" x {c / combined / r['busy']:.2f} of the ceiling while busy"
-                  + (f"; against the ceiling right after (c): {c / after[0]:.2f}" if after else ""))
+                  + (f"; paired: {_median_of(paired(r['rates'], rounds, 'ceiling'))}" if pairs else ""))
         if e:
             print(f"  (c) / (e), against the bare interleaved loop: {c / e:.2f} (deepga's own cost: bookkeeping,"
                   f" decode, queues, and the workers' waits at phase ends)"
-                  + (f"; against (e) right after (c): {c / after[2]:.2f}" if after and after[2] else ""))
+                  + (f"; paired: {_median_of(paired(r['rates'], rounds, 'e'))}" if pairs and "e" in rounds[0] else ""))
     if e and d:  # deepga's loop with nothing around it, against the naive loop: what (c) / (d) can reach here
         print(f"  (e) / (d), the bare interleaved loop over the naive baseline: {e / d:.2f}x (the most (c) / (d) reaches"
               f" without a faster loop: no bookkeeping, no waits)"
-              + (f"; right after (c): {after[2] / after[1]:.2f}x" if after and after[2] else ""))
+              + ("; in the rounds between generations: " + "/".join(f"{x['e'] / x['d']:.2f}" for x in rounds)
+                 if rounds and "e" in rounds[0] else ""))
     if c:
         print(f"  end to end per core: {c / w:,.0f} game frames/s = {c / w / PAPER_PER_CORE:.2f}x the paper's ~360 [>= 4x]")
         print(f"  memory per worker beyond the shared noise table: {r['worker_mb'] / 1024:.2f} GB [<= 1.5 GB]")
