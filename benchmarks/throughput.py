@@ -19,8 +19,11 @@ net and Frostbite, with W processes (default: one per core):
     elite re-evaluation and `deepga eval`);
 (c) deepga end to end: `deepga train`'s engine (start + train), a population
     of --population + 1 with elite re-evaluation (--candidates x
-    --elite-episodes extra episodes, the paper's ratio of 300 to 1,000 by
-    default), so decode from cached parents, selection, re-evaluation, the
+    --elite-episodes extra episodes; by default N = 200, the paper's T = 20
+    and its 30 episodes per candidate, 2 candidates for its ratio of 300 to
+    1,000: a smaller population makes the waits at a phase's end, for the
+    other worker's last episode, a larger share than a real run's, 4% of the
+    time at N = 40 with 2 x 6 against 1% here), so decode from cached parents, selection, re-evaluation, the
     log and the atomic checkpoints are all in the time; game frames/s over
     generations 2.. (generation 1 includes starting the workers), the share
     of that time the workers computed (their CPU time over W x the wall
@@ -53,7 +56,7 @@ gave other guests): on a shared machine they distort every wall-clock figure.
 (b) and (d) also print their rates per CPU second of their processes (`time.process_time`),
 which a neighbour's load distorts less; the ceiling and the ratios use wall-clock rates, as (c) is one.
 
-    python benchmarks/throughput.py [--workers 2] [--seconds 20] [--repeats 3] [--population 40] [--generations 3]
+    python benchmarks/throughput.py [--workers 2] [--seconds 20] [--repeats 3] [--population 200] [--generations 3]
 
 On a GPU machine, ``--device cuda --workers 16``: (b) is then one process
 forwarding all workers' slots on the GPU, (c) a run with ``--device cuda``
@@ -71,7 +74,7 @@ more round of (a), (b), (d) and (e) is measured (on a CPU). The summary gives
 it): the speed of a shared VM drifts over minutes, by up to a third inside
 one run on the VMs measured, and a paired ratio moves with it.
 
-The default run takes about 25 minutes on 2 cores (~7 of them (c)); it uses
+The default run takes about 25 minutes on 2 cores (~8 of them (c)); it uses
 the paper's 1 GB noise table from the cache (built on first use, ~1 min).
 """
 
@@ -392,10 +395,10 @@ def main() -> None:
     parser.add_argument("--workers", type=int, default=default_workers, help="processes (cores) [one per core]")
     parser.add_argument("--seconds", type=float, default=20.0, help="duration of each limit measurement")
     parser.add_argument("--repeats", type=int, default=3, help="rounds of (a), (b), (d); each limit is its best round")
-    parser.add_argument("--population", type=int, default=40)
-    parser.add_argument("--truncation", type=int, default=8)
+    parser.add_argument("--population", type=int, default=200)
+    parser.add_argument("--truncation", type=int, default=20)
     parser.add_argument("--candidates", type=int, default=2, help="elite candidates re-evaluated each generation")
-    parser.add_argument("--elite-episodes", type=int, default=6)
+    parser.add_argument("--elite-episodes", type=int, default=30)
     parser.add_argument("--generations", type=int, default=3)
     parser.add_argument("--group", type=int, default=8, help="episodes of one genome per forward in (c) (1: off)")
     parser.add_argument("--seed", type=int, default=0)
