@@ -394,7 +394,8 @@ def main() -> None:
     parser.add_argument("--game", default="Frostbite")
     parser.add_argument("--workers", type=int, default=default_workers, help="processes (cores) [one per core]")
     parser.add_argument("--seconds", type=float, default=20.0, help="duration of each limit measurement")
-    parser.add_argument("--repeats", type=int, default=3, help="rounds of (a), (b), (d); each limit is its best round")
+    parser.add_argument("--repeats", type=int, default=3,
+                        help="rounds of (a), (b), (d), (e) before (c); each limit is its best round")
     parser.add_argument("--population", type=int, default=200)
     parser.add_argument("--truncation", type=int, default=20)
     parser.add_argument("--candidates", type=int, default=2, help="elite candidates re-evaluated each generation")
