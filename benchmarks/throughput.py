@@ -23,7 +23,7 @@ net and Frostbite, with W processes (default: one per core):
     and its 30 episodes per candidate, 2 candidates for its ratio of 300 to
     1,000: a smaller population makes the waits at a phase's end, for the
     other worker's last episode, a larger share than a real run's, 4% of the
-    time at N = 40 with 2 x 6 against 1% here), so decode from cached parents, selection, re-evaluation, the
+    time at N = 40 with 2 x 6 against 1-2% here), so decode from cached parents, selection, re-evaluation, the
     log and the atomic checkpoints are all in the time; game frames/s over
     generations 2.. (generation 1 includes starting the workers), the share
     of that time the workers computed (their CPU time over W x the wall
