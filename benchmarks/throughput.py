@@ -301,15 +301,13 @@ def end_to_end(args, between=None) -> dict:
     with tempfile.TemporaryDirectory() as tmp:
         run = run_mod.start(Path(tmp) / "run", config, options, cache_dir=args.cache_dir)
         sampler.start()
-        gen_s, frames, busy, workers = [], [], [], None
+        gen_s, frames, cpu_s, workers = [], [], [], None
         start, cpu0 = time.perf_counter(), 0.0
         for record in run_mod.train(run):
             gen_s.append(time.perf_counter() - start)
             frames.append(record["generation_frames"])
             workers = workers or _children()  # the run's workers (and the resource tracker, ~0 CPU)
-            # The share of the generation's wall time the workers computed; the rest they waited, at the
-            # end of a phase (population, elite re-evaluation), for the other workers' last episodes.
-            busy.append((_cpu_seconds(workers) - cpu0) / (args.workers * gen_s[-1]))
+            cpu_s.append(_cpu_seconds(workers) - cpu0)
             if between is not None:
                 sampler.paused.set()
                 between()
@@ -318,11 +316,12 @@ def end_to_end(args, between=None) -> dict:
         peak = sampler.stop()
     later = slice(1, None)  # generations 2..: generation 1 includes starting the workers
     steady = sum(frames[later]) / sum(gen_s[later]) if len(frames) > 1 else float("nan")
-    steady_busy = (sum(b * s for b, s in zip(busy[later], gen_s[later])) / sum(gen_s[later])
-                   if len(frames) > 1 else float("nan"))
+    # The share of the wall time the workers computed; the rest they waited, at the end of a phase
+    # (population, elite re-evaluation), for the other workers' last episodes.
+    busy = sum(cpu_s[later]) / (args.workers * sum(gen_s[later])) if len(frames) > 1 else float("nan")
     return {"steady": steady, "overall": sum(frames) / sum(gen_s), "frames": frames,
             "gen_s": np.round(gen_s, 1).tolist(), "rates": [f / s for f, s in zip(frames, gen_s)],
-            "worker_mb": peak, "busy": steady_busy}
+            "worker_mb": peak, "busy": busy}
 
 
 # (d) the naive baseline ----------------------------------------------------------------------------------------
