@@ -8,7 +8,8 @@ individual (a training episode's shape):
   and the machine's calibrated choice for Frostbite, `deepga_cli.engine.calibrate`),
   uint8 frames in, actions out, the weights as a worker's lane keeps them
   (in huge pages where offered, `deepga_cli.policies.hugepages`), with the kernel a genome's only episode
-  takes (`vector=True`: a matrix-vector product per observation) and, for
+  takes (`vector=True`: the big dense layer's non-zero inputs' weight rows summed, `nonzero_sums`, other
+  dense layers a matrix-vector product per observation) and, for
   K = 1, the one episodes of a genome played together take (`vector=False`:
   a matrix product of at least 2 rows); against `module_from_flat`'s ordinary
   `nn.Module` with batch 1, the frame scaled to float first, as the naive
@@ -16,9 +17,11 @@ individual (a training episode's shape):
 - layer by layer: each conv as deepga runs it (NHWC im2col + one MKL GEMM per
   individual) against `nn.Conv2d` (the backend torch picks for it is
   printed: oneDNN "Mkldnn" or its own im2col "Slow2d"), and the big dense
-  layer both ways deepga runs it (one row: MKL's matrix-vector path; a GEMM
-  of 2 rows, whose bits differ) against `nn.Linear` with batch 1 (the
-  matrix-vector path, on the transposed weight);
+  layer both ways deepga runs it (one row: the sum of the rows of its
+  non-zero inputs, about half of them after the ReLU; a GEMM of 2 rows, whose
+  bits differ) against `nn.Linear` with batch 1 (MKL's matrix-vector path, on
+  the transposed weight), and MKL's matrix-vector product on deepga's layout
+  (the vector kernel before results 3), for comparison;
 - the bits: deepga's outputs are the same whatever K (checked here), while
   the plain module's differ from them in the last bits (a different kernel:
   printed, not a failure);
@@ -54,7 +57,7 @@ from deepga_cli.engine import calibrate  # noqa: E402
 from deepga_cli.envs import resolve_env  # noqa: E402
 from deepga_cli.policies import hugepages  # noqa: E402
 from deepga_cli.policies.registry import atari_large, nature_dqn  # noqa: E402
-from deepga_cli.policies.torch_net import BatchedPolicy, conv_layer, _plan, module_from_flat  # noqa: E402
+from deepga_cli.policies.torch_net import BatchedPolicy, conv_layer, module_from_flat, nonzero_sums  # noqa: E402
 
 
 def cpu_seconds(fn, seconds: float) -> float:
@@ -136,7 +139,7 @@ def layers(arch, rounds: int, seconds: float) -> list[tuple[str, float, float, s
     xm = x[:1].permute(0, 3, 1, 2)
     rows = []
     with torch.inference_mode():
-        for (name, layer), step in zip(net.layers.items(), _plan(arch)):
+        for (name, layer), step in zip(net.layers.items(), net.steps):
             w = weights[:, step.w_off : step.w_off + step.w_size]
             b = weights[:, step.b_off : step.b_off + step.units].unsqueeze(1)
             if step.kind == "conv":
@@ -153,14 +156,21 @@ def layers(arch, rounds: int, seconds: float) -> list[tuple[str, float, float, s
                 flat = x.reshape(K, 1, -1).contiguous()
                 two = flat.expand(K, 2, flat.shape[2]).contiguous()
                 matrix = (lambda two=two, w=w, b=b, step=step: torch.baddbmm(b, two, w.view(K, *step.w_shape)))
-                mine = (lambda flat=flat, w=w, b=b, step=step: torch.baddbmm(b, flat, w.view(K, *step.w_shape)))
+                gemv = (lambda flat=flat, w=w, b=b, step=step: torch.baddbmm(b, flat, w.view(K, *step.w_shape)))
+                mine = gemv if not step.nonzero else (
+                    lambda flat=flat, w=w, b=b, step=step: nonzero_sums(b, flat, w.view(K, *step.w_shape)))
                 xm = xm.permute(0, 2, 3, 1).flatten(1) if xm.dim() == 4 else xm
                 theirs = (lambda xm=xm, layer=layer: layer(xm))
                 kernel = "GEMV (1 row)"
                 nxt, nxm = mine(), theirs()
                 label = f"{name} {step.w_shape[0]}x{step.w_shape[1]}"
-                best = timed({"matrix": matrix}, rounds, seconds)
+                extra = {"matrix": matrix} if not step.nonzero else {"matrix": matrix, "gemv": gemv}
+                best = timed(extra, rounds, seconds)
                 rows.append((label + ", 2-row GEMM (several episodes)", best["matrix"] / K, float("nan"), ""))
+                if step.nonzero:
+                    zeros = float((flat == 0).float().mean())
+                    rows.append((label + ", MKL's GEMV (before results 3)", best["gemv"] / K, float("nan"), ""))
+                    label += f", non-zero rows ({1 - zeros:.0%} of the inputs)"
             best = timed({"mine": mine, "theirs": theirs}, rounds, seconds)
             rows.append((label, best["mine"] / K, best["theirs"], kernel))
             x, xm = nxt, nxm

@@ -38,7 +38,7 @@ def test_calibration_is_measured_once_per_net_and_env_cached_and_forgotten_on_re
     calibrate._MEMO.clear()
     assert calibrate.individuals_in_play(arch, frostbite, 16, cache_dir=tmp_path) == 4 and len(calls) == 4
     doc = json.loads(calibrate.path(tmp_path).read_text())
-    assert doc["version"] == calibrate.VERSION == 3  # older layouts (timed without the env step) are not read
+    assert doc["version"] == calibrate.VERSION == 4  # older layouts (timed without the env step, or the GEMV) are not read
 
 
 def test_calibration_times_every_candidate_in_the_envs_own_loop_on_this_machine():

@@ -310,6 +310,53 @@ def test_the_vector_kernel_gives_an_observation_the_bits_it_gets_alone(arch):
     torch.testing.assert_close(full, policy.forward(w, x), rtol=1e-4, atol=1e-5)  # the other kernel: close, not equal
 
 
+def test_nonzero_sums_skip_zero_inputs_exactly_and_keep_each_row_alone():
+    """The vector kernel of a big ReLU-fed dense layer: each row the sum of its non-zero inputs' weight rows, in
+    input order; the zeros it skips would add nothing (the same bits as the sum over every input), a row of zeros
+    gives the bias, and a row's bits do not depend on the rows or individuals beside it."""
+    import torch.nn.functional as F
+
+    from deepga_cli.policies.torch_net import nonzero_sums
+
+    gen = torch.Generator().manual_seed(5)
+    K, r, n, o = 3, 4, 1000, 64
+    w = torch.randn(K, n, o, generator=gen) * 0.05
+    x = torch.relu(torch.randn(K, r, n, generator=gen))
+    x[0, 1] = 0.0
+    x[1, 2, ::3] = -0.0  # a ReLU may give -0.0: skipped like +0.0
+    b = torch.randn(K, 1, o, generator=gen)
+    got = nonzero_sums(b, x, w)
+    every = torch.arange(n).repeat(r)  # every input of every row, the zeros included
+    dense = torch.stack([F.embedding_bag(every, w[k], torch.arange(0, r * n, n), mode="sum",
+                                         per_sample_weights=x[k].reshape(-1)) + b[k] for k in range(K)])
+    assert torch.equal(got, dense)
+    assert torch.equal(got[0, 1], b[0, 0])
+    for k in range(K):
+        for m in range(r):
+            assert torch.equal(nonzero_sums(b[k : k + 1], x[k : k + 1, m : m + 1], w[k : k + 1]), got[k : k + 1, m : m + 1])
+    torch.testing.assert_close(got, torch.baddbmm(b, x, w), rtol=1e-4, atol=1e-5)
+
+
+@pytest.mark.parametrize("arch, layers", [(atari_large(), 1), (nature_dqn(), 1), (build_architecture(
+    "conv-small", (84, 84, 4), 2), 0), (mlp(), 0)], ids=lambda a: getattr(a, "name", a))
+def test_the_vector_kernel_takes_nonzero_sums_in_big_relu_fed_layers_only(arch, layers, monkeypatch):
+    """Which dense layers sum their non-zero inputs is a property of the net (ReLU-fed, >= 2**20 weights: the
+    Atari nets' first dense layer), never of the batch; the matrix kernel and small layers keep the products."""
+    from deepga_cli.policies import torch_net
+
+    calls = []
+    real = torch_net.nonzero_sums
+    monkeypatch.setattr(torch_net, "nonzero_sums", lambda *a: calls.append(a[1].shape) or real(*a))
+    rng = np.random.default_rng(4)
+    w = torch.from_numpy(np.stack([random_theta(arch, rng) for _ in range(2)]))
+    x = torch.from_numpy(random_obs(arch, rng, 2, 1))
+    policy = BatchedPolicy(arch)
+    policy.forward(w, x, vector=True)
+    assert calls == [(2, 1, 7744 if arch.name == "atari-large" else 3136)] * layers
+    policy.forward(w, x, vector=False)
+    assert len(calls) == layers
+
+
 def _placed_blas(monkeypatch, differs):
     """torch.baddbmm as a BLAS that computes some products otherwise (`differs(b, x, w)`: a bool mask of the
     batch items given other last bits), as MKL's AVX2 path on an AMD EPYC does; the checks' caches emptied."""

@@ -92,17 +92,21 @@ def test_resume_equals_straight(straight, tmp_path, noise_cache):
     assert files(part) == files(folder)
 
 
-def test_resume_refuses_a_run_whose_results_an_older_deepga_computed(tmp_path, noise_cache):
-    """A run id names what a run computes; a run of the results before the matrix-vector kernel (results 1)
-    is refused in one line, not continued with other numerics."""
+@pytest.mark.parametrize("older", [1, 2])
+def test_resume_refuses_a_run_whose_results_an_older_deepga_computed(tmp_path, noise_cache, older):
+    """A run id names what a run computes; a run of older results (1: before the matrix-vector kernel, 2: before
+    the nonzero sums) is refused in one line naming what changed since, not continued with other numerics."""
     part = tmp_path / "old"
     train(part, TINY.replace(generations=1), cache_dir=noise_cache)
     doc = json.loads((part / "config.json").read_text())
     config = TrainConfig.from_json(doc["config"])
-    assert doc["run_id"] == run_mod.run_id(config) != run_mod.run_id(config, results=1)
-    (part / "config.json").write_text(json.dumps({**doc, "run_id": run_mod.run_id(config, results=1)}))
-    with pytest.raises(RunFolderError, match=r"whose results differ from this one.s \(results 1, this deepga computes"
-                                             r" results 2.* cannot be continued exactly"):
+    assert run_mod.RESULTS == 3
+    assert doc["run_id"] == run_mod.run_id(config) != run_mod.run_id(config, results=older)
+    (part / "config.json").write_text(json.dumps({**doc, "run_id": run_mod.run_id(config, results=older)}))
+    changes = "matrix-vector kernel; .*" if older == 1 else ""
+    with pytest.raises(RunFolderError, match=rf"whose results differ from this one.s \(results {older}, this deepga"
+                                             rf" computes results 3; CHANGELOG: .*{changes}non-zero inputs. weight rows"
+                                             r".* cannot be continued exactly"):
         run_mod.resume(part, generations=2, options=RunOptions(workers=1, slots=4), cache_dir=noise_cache)
 
 

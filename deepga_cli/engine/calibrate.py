@@ -60,7 +60,8 @@ from deepga_cli.genome.noise import default_cache_dir
 from deepga_cli.policies import hugepages
 from deepga_cli.policies.torch_net import BatchedPolicy, obs_to_input
 
-VERSION = 3  # of calibration.json's layout; 3: timed in a worker's loop (forward, then the env step), keyed by env too
+VERSION = 4  # of calibration.json's layout; 3: timed in a worker's loop (forward, then the env step), keyed by env too;
+# 4: timed with the vector kernel's nonzero sums (torch_net.nonzero_sums), which changed the ranking
 FILENAME = "calibration.json"
 BIG_NET_BYTES = 1 << 20  # nets with at least this many bytes of weights are measured (nature-dqn 6.8 MB, mlp 0.7 MB)
 CANDIDATES = (1, 2, 4, 8, 16)  # individuals in play per worker that are timed

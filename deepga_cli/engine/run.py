@@ -100,9 +100,13 @@ _LATER_FIELDS = {"novelty_k": 25, "archive_p": 0.01, "seed_mode": "plain", "obs_
 
 
 # What a run computes from its config, beyond the config: bumped when deepga's results change on purpose
-# (CHANGELOG), so a run of one version is never continued by another. 2: a genome's only episode takes
-# the matrix-vector kernel (BatchedPolicy.forward, vector=True). 1 is left out of the id (older runs keep theirs).
-RESULTS = 2
+# (CHANGELOG), so a run of one version is never continued by another. 1 is left out of the id (older runs keep
+# theirs). Each later number, with what changed (the refusal to resume an older run names it):
+RESULT_CHANGES = {
+    2: "a genome's only episode takes the matrix-vector kernel",
+    3: "on a CPU, a genome's only episode sums only the non-zero inputs' weight rows in a big ReLU-fed dense layer",
+}
+RESULTS = max(RESULT_CHANGES)
 
 
 def run_id(config: TrainConfig, results: int = RESULTS) -> str:
@@ -253,9 +257,10 @@ def resume(folder, frames: int | None = None, generations: int | None = None, op
         options = RunOptions(workers=o.get("workers", 0), slots=o.get("slots", 16), device=o.get("device", "cpu"))
     older = [r for r in range(1, RESULTS) if doc.get("run_id") == run_id(config, r)]
     if older and doc.get("run_id") != run_id(config):
+        since = "; ".join(RESULT_CHANGES[r] for r in range(older[0] + 1, RESULTS + 1))
         raise RunFolderError(f"{folder} was trained by a deepga whose results differ from this one's (results"
-                             f" {older[0]}, this deepga computes results {RESULTS}; CHANGELOG: a genome's only episode"
-                             " now takes the matrix-vector kernel), so it cannot be continued exactly; start a new run,"
+                             f" {older[0]}, this deepga computes results {RESULTS}; CHANGELOG: {since}), so it cannot"
+                             " be continued exactly; start a new run,"
                              f" or resume it with the deepga that trained it ({doc.get('deepga', 'unknown')})")
     run = _setup(folder, config, options, cache_dir, progress, named, max_table_gb)
     run.test_episodes = int(doc.get("test_episodes", 0))

@@ -44,6 +44,11 @@ _ACTIVATIONS_INTO = {"relu": lambda x, out: torch.clamp_min(x, 0.0, out=out), "t
 _PADDED = threading.local()  # per thread: zero-bordered conv inputs by shape, whose border nothing writes
 _PADDED_KEEP_BYTES = 64 * 2**20  # kept per thread, at most (K x M varies with what is in play)
 _MODULE_ACTS = {"relu": torch.relu, "tanh": torch.tanh, "linear": lambda x: x}  # autograd-safe
+# A ReLU-fed dense layer with at least this many weights takes `nonzero_sums` in the vector kernel on a CPU: the
+# 7744 x 512 (atari-large) and 3136 x 512 (nature-dqn) layers; below, the weights stay in the caches and the
+# per-individual call costs more than the weight rows skipped. Part of the kernel's definition: changing it changes results.
+NONZERO_MIN_WEIGHTS = 1 << 20
+_FIRST_BAG = torch.zeros(1, dtype=torch.int64)  # embedding_bag offsets of a single bag
 
 
 @dataclass(frozen=True)
@@ -61,6 +66,7 @@ class _Step:
     stride: int = 1
     pads: tuple[int, int, int, int] = (0, 0, 0, 0)  # conv: (top, bottom, left, right)
     out_hw: tuple[int, int] = (0, 0)  # conv: output (H, W)
+    nonzero: bool = False  # dense: the vector kernel sums the weight rows of the non-zero inputs (`nonzero_sums`)
 
 
 def _plan(arch: Architecture) -> tuple[_Step, ...]:
@@ -80,7 +86,9 @@ def _plan(arch: Architecture) -> tuple[_Step, ...]:
             hw = (conv_out(h, k, s, layer.padding), conv_out(wd, k, s, layer.padding))
             steps.append(_Step("conv", layer.act, w.offset, w.shape, w.size, b.offset, layer.units, k, s, pads, hw))
         else:
-            steps.append(_Step("dense", layer.act, w.offset, w.shape, w.size, b.offset, layer.units))
+            relu_fed = i > 0 and arch.layers[i - 1].act == "relu"
+            steps.append(_Step("dense", layer.act, w.offset, w.shape, w.size, b.offset, layer.units,
+                               nonzero=relu_fed and w.size >= NONZERO_MIN_WEIGHTS))
     return tuple(steps)
 
 
@@ -207,7 +215,9 @@ class BatchedPolicy:
             if vector:
                 # One row per matrix: torch's matrix-vector path, whose bits depend on that row alone.
                 x, wk = x.reshape(K, rows, -1), w.view(K, *step.w_shape)
-                if rows == 1:
+                if step.nonzero and x.device.type == "cpu":
+                    x = nonzero_sums(b, x, wk)
+                elif rows == 1:
                     x = products(b, x, wk)
                 else:  # observations of one individual: one product each
                     x = torch.cat([products(b, x[:, j : j + 1], wk) for j in range(rows)], 1)
@@ -315,6 +325,30 @@ def products(b: torch.Tensor, x: torch.Tensor, w: torch.Tensor) -> torch.Tensor:
     if x.shape[0] == 1 or _batch_same(b, x, w):
         return torch.baddbmm(b, x, w)
     return _one_by_one(b, x, w)
+
+
+def nonzero_sums(b: torch.Tensor, x: torch.Tensor, w: torch.Tensor) -> torch.Tensor:
+    """``b + x @ w`` for each of K individuals, (K, 1, o), (K, r, n), (K, n, o) -> (K, r, o), reading only the
+    weight rows of the non-zero inputs: the vector kernel of a big ReLU-fed dense layer on a CPU.
+
+    Each output row is its own sum (a bag of ``F.embedding_bag``): the weight rows of that row's non-zero
+    inputs, each times its input, accumulated in input order from zero, then the bias added. A zero input
+    adds nothing to such a sum, so skipping it is exact; after a ReLU about half the inputs are zero, and
+    the layer reads half its weights (the 16 MB of atari-large's 7744 x 512 layer are a forward's wall).
+    A row's bits depend on that row and its individual's weights alone, whatever else is in the call.
+    """
+    K, r, n = x.shape
+    sums = []
+    for k in range(K):
+        flat = x[k].reshape(-1).numpy()  # numpy finds the non-zeros faster than torch.nonzero (3-6% of a step)
+        at = np.flatnonzero(flat)  # ascending: row by row, each row's inputs in order
+        if r == 1:
+            offsets, inputs = _FIRST_BAG, at
+        else:
+            offsets, inputs = torch.from_numpy(np.searchsorted(at, np.arange(0, r * n, n))), at % n
+        sums.append(F.embedding_bag(torch.from_numpy(inputs), w[k], offsets, mode="sum",
+                                    per_sample_weights=torch.from_numpy(flat[at])).add_(b[k]))
+    return sums[0][None] if K == 1 else torch.stack(sums)
 
 
 def _one_by_one(b: torch.Tensor, x: torch.Tensor, w: torch.Tensor) -> torch.Tensor:
