@@ -16,8 +16,10 @@ patch order (kh, kw, C_in) matches the HWIO weight's row-major layout, and one
 view; the conv output is already NHWC, so the (H, W, C) flatten is free, and the
 7744 x 512 dense weight is used in place, by one of two kernels the caller picks
 (`forward`'s `vector`: a matrix-vector product per observation, or one matrix
-product of an individual's observations). `module_from_flat` builds the same
-network as an ordinary `torch.nn.Module` for one genome.
+product of an individual's observations). On a CPU the vector kernel of a big
+ReLU-fed dense layer reads only the weight rows of the non-zero inputs, about
+half of them (`nonzero_sums`). `module_from_flat` builds the same network as
+an ordinary `torch.nn.Module` for one genome.
 """
 
 from __future__ import annotations
@@ -186,8 +188,9 @@ class BatchedPolicy:
                 individual's observations (at least two rows), so several episodes of one genome read its
                 weights once; True: one matrix-vector product per observation, the fastest way to play a
                 genome's only episode (the matrix product of two rows reads the weights as slowly as it
-                packs them on some CPUs). The two give different last bits; each gives an observation the
-                same bits whatever else is in the call.
+                packs them on some CPUs), but on a CPU a big ReLU-fed dense layer (`_Step.nonzero`) sums
+                the weight rows of the observation's non-zero inputs (`nonzero_sums`). The two give
+                different last bits; each gives an observation the same bits whatever else is in the call.
 
         Returns:
             float32 (K, M, n_outputs): row [k, m] is individual k on observation m.
