@@ -168,9 +168,8 @@ def layers(arch, rounds: int, seconds: float) -> list[tuple[str, float, float, s
                 best = timed(extra, rounds, seconds)
                 rows.append((label + ", 2-row GEMM (several episodes)", best["matrix"] / K, float("nan"), ""))
                 if step.nonzero:
-                    zeros = float((flat == 0).float().mean())
                     rows.append((label + ", MKL's GEMV (before results 3)", best["gemv"] / K, float("nan"), ""))
-                    label += f", non-zero rows ({1 - zeros:.0%} of the inputs)"
+                    label += f", non-zero rows ({float((flat != 0).float().mean()):.0%} of the inputs)"
             best = timed({"mine": mine, "theirs": theirs}, rounds, seconds)
             rows.append((label, best["mine"] / K, best["theirs"], kernel))
             x, xm = nxt, nxm

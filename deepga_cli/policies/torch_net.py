@@ -71,8 +71,9 @@ class _Step:
     nonzero: bool = False  # dense: the vector kernel sums the weight rows of the non-zero inputs (`nonzero_sums`)
 
 
-def _plan(arch: Architecture) -> tuple[_Step, ...]:
-    """Resolve each layer's weight views, padding and output size."""
+def _plan(arch: Architecture, cpu: bool = True) -> tuple[_Step, ...]:
+    """Resolve each layer's weight views, padding and output size (`cpu`: whether big ReLU-fed dense layers
+    take `nonzero_sums` in the vector kernel; a GPU keeps the products)."""
     specs = arch.tensors()
     steps = []
     hw = arch.input_shape[:2] if len(arch.input_shape) == 3 else None
@@ -90,7 +91,7 @@ def _plan(arch: Architecture) -> tuple[_Step, ...]:
         else:
             relu_fed = i > 0 and arch.layers[i - 1].act == "relu"
             steps.append(_Step("dense", layer.act, w.offset, w.shape, w.size, b.offset, layer.units,
-                               nonzero=relu_fed and w.size >= NONZERO_MIN_WEIGHTS))
+                               nonzero=cpu and relu_fed and w.size >= NONZERO_MIN_WEIGHTS))
     return tuple(steps)
 
 
@@ -142,7 +143,7 @@ class BatchedPolicy:
         self.device = torch.device(device)
         self.n_params = arch.n_params
         self.n_outputs = arch.n_outputs
-        self._steps = _plan(arch)
+        self._steps = _plan(arch, cpu=self.device.type == "cpu")
         self.takes_images = self._steps[0].kind == "conv"  # uint8 frames may go in unscaled (see `forward`)
         self._key = (repr(arch), str(self.device))  # the exactness checks' cache key, but for threads and shape
 
@@ -216,9 +217,10 @@ class BatchedPolicy:
             if act is not None:
                 x, act = ACTIVATIONS[act](x), None
             if vector:
-                # One row per matrix: torch's matrix-vector path, whose bits depend on that row alone.
+                # Each row its own sum (big ReLU-fed layers on a CPU), else one row per matrix: torch's
+                # matrix-vector path. Either way a row's bits depend on that row alone.
                 x, wk = x.reshape(K, rows, -1), w.view(K, *step.w_shape)
-                if step.nonzero and x.device.type == "cpu":
+                if step.nonzero:
                     x = nonzero_sums(b, x, wk)
                 elif rows == 1:
                     x = products(b, x, wk)
